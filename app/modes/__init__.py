@@ -1,0 +1,1 @@
+"""Operator modes: each turns (intent, telemetry, track state) into a VelocityCommand."""

@@ -1,0 +1,178 @@
+"""The session: one control loop at the camera rate owns the vehicle.
+
+Each cycle: read a frame, apply the operator's intents, track, compute the mode's
+command, send it (a stop when there is nothing to do, so the driver's deadman stays
+fed only by fresh decisions), publish a snapshot for the UI. The UI never calls the
+vehicle; E-stop latches until a deliberate Resume.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.intents import Cancel, Designate, EStop, Inbox, Resume, SetSpeedLimit
+from app.modes.servo import ServoParams, servo_command
+from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
+from drivers.camera import CameraSource, Frame
+from tracking.omnicam import ViewBank, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
+from tracking.template import TemplateTracker, TrackerParams, TrackState
+
+MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """What the loop publishes each cycle (read by the UI at its own rate)."""
+
+    frame: Frame = field(repr=False)
+    track: TrackState | None
+    lut: ViewLUT | None = field(repr=False)
+    mode_status: str
+    estopped: bool
+    command: VelocityCommand
+    telemetry: Telemetry | None
+    speed_limit_m_s: float
+    cycle_s: float
+    cycles: int
+    notices: tuple[str, ...] = ()
+
+
+class Session:
+    def __init__(self, vehicle: Vehicle, camera: CameraSource, speed_limit_m_s: float = 0.5,
+                 servo: ServoParams | None = None, tracker: TrackerParams | None = None,
+                 bank: ViewBank | None = None) -> None:
+        self.vehicle = vehicle
+        self.camera = camera
+        self.inbox = Inbox()
+        self.servo_params = servo or ServoParams()
+        self.tracker_params = tracker or TrackerParams()
+        self.bank = bank if bank is not None else ViewBank(camera.model)
+        self.speed_limit_m_s = min(speed_limit_m_s, vehicle.capabilities.max_forward_m_s)
+        self.tracker: TemplateTracker | None = None
+        self.track: TrackState | None = None
+        self.driving = False
+        self.estopped = False
+        self.mode_status = "idle"
+        self.last_tracked_s = -math.inf
+        self.cycles = 0
+        self._snapshot: Snapshot | None = None
+        self._snap_lock = threading.Lock()
+        self._notices: list[str] = []
+        self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
+
+    # ------------------------------------------------------------------ loop
+    def step(self) -> Snapshot:
+        t0 = time.perf_counter()
+        try:
+            frame = self.camera.read()
+        except StopIteration:
+            self.vehicle.stop()
+            raise
+        for intent in self.inbox.drain():
+            self._apply(intent, frame)
+        if self.tracker is not None and self.track is not None and frame.index > 0 and (
+                self.track.stamp_s < frame.stamp_s):
+            self.track = self.tracker.update(frame.image, frame.stamp_s)
+            if self.track.tracking:
+                self.last_tracked_s = frame.stamp_s
+        telemetry = self.vehicle.telemetry()
+        cmd = STOP
+        if self.estopped:
+            self.mode_status = "E-STOP"
+        elif self.driving and self.track is not None:
+            out = servo_command(self.track, telemetry, self.speed_limit_m_s, self.last_tracked_s,
+                                frame.stamp_s, self.servo_params)
+            cmd, self.mode_status = out.command, out.status
+            if out.done:
+                self.driving = False
+        sent = self.vehicle.send(cmd)
+        self.sent.append((frame.stamp_s, sent))
+        if len(self.sent) > 10000:
+            del self.sent[:5000]
+        self.cycles += 1
+        snap = Snapshot(frame, self.track, self.tracker.lut if self.tracker else None,
+                        self.mode_status, self.estopped, sent, telemetry, self.speed_limit_m_s,
+                        time.perf_counter() - t0, self.cycles, tuple(self._notices))
+        self._notices.clear()
+        with self._snap_lock:
+            self._snapshot = snap
+        return snap
+
+    def run(self, stop: threading.Event) -> None:
+        """Run cycles until `stop` is set or the camera ends; always leaves the vehicle stopped."""
+        try:
+            while not stop.is_set():
+                self.step()
+        except StopIteration:
+            pass
+        finally:
+            self.vehicle.stop()
+
+    @property
+    def snapshot(self) -> Snapshot | None:
+        with self._snap_lock:
+            return self._snapshot
+
+    def notice(self, text: str) -> None:
+        self._notices.append(text)
+
+    # --------------------------------------------------------------- intents
+    def _apply(self, intent, frame: Frame) -> None:
+        if isinstance(intent, EStop):
+            self.estopped, self.driving = True, False
+            self.vehicle.stop()  # now, not at the end of the cycle
+        elif isinstance(intent, Resume):
+            if self.estopped:
+                self.estopped = False
+                self.mode_status = "idle"
+                self.notice("E-STOP released: designate a target to drive")
+        elif isinstance(intent, Cancel):
+            self.driving, self.tracker, self.track = False, None, None
+            self.mode_status = "idle"
+        elif isinstance(intent, SetSpeedLimit):
+            v = float(intent.speed_m_s)
+            if math.isfinite(v) and v >= 0:
+                self.speed_limit_m_s = min(v, self.vehicle.capabilities.max_forward_m_s)
+        elif isinstance(intent, Designate):
+            try:
+                self._designate(intent, frame)
+            except ValueError as exc:
+                self.notice(f"designation ignored: {exc}")
+
+    def _designate(self, intent: Designate, frame: Frame) -> None:
+        corners = np.asarray(intent.corners_rad, dtype=np.float64)
+        if corners.shape != (4, 2) or not np.all(np.isfinite(corners)):
+            raise ValueError("need four finite corner directions")
+        rays = direction_to_ray(corners[:, 0], corners[:, 1])
+        centre = rays.sum(axis=0)
+        if np.linalg.norm(centre) < 1e-6:
+            raise ValueError("degenerate box")
+        az, el = ray_to_direction(centre)
+        el = float(np.clip(el, -MAX_VIEW_ALTITUDE_RAD, MAX_VIEW_ALTITUDE_RAD))
+        view = VirtualView(float(az), el)
+        px = view.ray_to_pixel(rays)
+        if not np.all(np.isfinite(px)):
+            raise ValueError("box too wide to fit one view")
+        x0, y0 = px.min(axis=0)
+        x1, y1 = px.max(axis=0)
+        if x0 < 0 or y0 < 0 or x1 > view.width - 1 or y1 > view.height - 1:
+            raise ValueError("box too large for one virtual view (at most about 90 x 60 deg)")
+        if not bool(np.all(self.camera.model.imaged(rays))):
+            raise ValueError("box reaches outside the mirror's field of view")
+        lut = ViewLUT.build(self.camera.model, view)
+        tracker = TemplateTracker(self.camera.model, self.tracker_params, self.bank)
+        self.track = tracker.start(frame.image, lut, (x0, y0, x1 - x0, y1 - y0), frame.stamp_s)
+        self.tracker = tracker
+        self.last_tracked_s = frame.stamp_s
+        self.driving = not self.estopped
+        self.mode_status = "driving" if self.driving else "E-STOP"
+        self.notice(f"target designated at azimuth {math.degrees(az):.1f} deg")
+
+    def close(self) -> None:
+        self.vehicle.close()
+        self.camera.close()

@@ -1,0 +1,352 @@
+"""The simulated world: textured planar surfaces, terrain, sun, loaded from JSON in static/.
+
+World frame: x, y on the ground, z up, metres. A world file looks like
+static/worlds/street.json; every field is checked and a bad file raises WorldError
+with the file and the field named.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drivers.errors import ConfigError
+
+STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+TEXTURE_DIR = STATIC_DIR / "textures"
+
+
+class WorldError(ConfigError):
+    """A world or scenario file is missing or malformed."""
+
+
+@dataclass(frozen=True, eq=False)
+class Texture:
+    """A grey texture with its mip pyramid (level k is 2^k times smaller)."""
+
+    name: str
+    levels: tuple[np.ndarray, ...] = field(repr=False)
+
+    @classmethod
+    def load(cls, name: str) -> Texture:
+        path = TEXTURE_DIR / name
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise WorldError(f"texture {name!r} not found or unreadable at {path}")
+        levels = [img]
+        while min(levels[-1].shape) >= 16:
+            levels.append(cv2.pyrDown(levels[-1]))
+        return cls(name, tuple(levels))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.levels[0].shape
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A textured rectangle: origin is its lower-left corner seen from the front.
+
+    u_axis runs along its width, v_axis up its height, normal = u x v faces the viewer
+    (back faces are not drawn). px_per_m None stretches the texture over the rectangle;
+    otherwise it tiles at that density.
+    """
+
+    name: str
+    origin_m: np.ndarray
+    u_axis: np.ndarray
+    v_axis: np.ndarray
+    width_m: float
+    height_m: float
+    texture: Texture
+    px_per_m: float | None = None
+    brightness: float = 1.0
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.cross(self.u_axis, self.v_axis)
+
+    @property
+    def texture_scale(self) -> tuple[float, float]:
+        """Texture pixels per metre along (u, v)."""
+        h, w = self.texture.shape
+        if self.px_per_m is None:
+            return w / self.width_m, h / self.height_m
+        return self.px_per_m, self.px_per_m
+
+    def point(self, s_m: float, q_m: float) -> np.ndarray:
+        return self.origin_m + s_m * self.u_axis + q_m * self.v_axis
+
+    def corners(self) -> np.ndarray:
+        """(4, 3): lower-left, lower-right, upper-right, upper-left."""
+        return np.array([self.point(0, 0), self.point(self.width_m, 0),
+                         self.point(self.width_m, self.height_m), self.point(0, self.height_m)])
+
+    def moved(self, offset_m: np.ndarray) -> Surface:
+        return Surface(self.name, self.origin_m + offset_m, self.u_axis, self.v_axis,
+                       self.width_m, self.height_m, self.texture, self.px_per_m,
+                       self.brightness)
+
+
+def plane_hits(surface: Surface, origin_m: np.ndarray, rays: np.ndarray):
+    """Ray/rectangle intersection: (t, hit mask) for rays (..., 3) from origin (world).
+
+    t is the distance along each (unit) ray; the mask is true where the front face of the
+    rectangle is hit at t > 0. The renderer uses the same formulas on pixel grids.
+    """
+    d = surface.origin_m - origin_m
+    n = surface.normal
+    nr = rays @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (d @ n) / nr
+        s = t * (rays @ surface.u_axis) - d @ surface.u_axis
+        q = t * (rays @ surface.v_axis) - d @ surface.v_axis
+        hit = (nr < 0) & (t > 0) & (s >= 0) & (s <= surface.width_m) & (q >= 0) & (
+            q <= surface.height_m)
+    return t, hit
+
+
+@dataclass(frozen=True)
+class MovingPath:
+    """Piecewise-linear motion of a surface group: offsets (m) at times (s), held at ends."""
+
+    times_s: np.ndarray
+    offsets_m: np.ndarray
+
+    def offset(self, t_s: float) -> np.ndarray:
+        return np.array([np.interp(t_s, self.times_s, self.offsets_m[:, k]) for k in range(3)])
+
+
+@dataclass(frozen=True)
+class TerrainFeature:
+    """A height disturbance of the ground the vehicle drives on (metres)."""
+
+    kind: str  # "washboard", "log", "curb"
+    p0: np.ndarray  # (2,) start of the feature's line
+    p1: np.ndarray  # (2,) end of the feature's line
+    size_m: float  # washboard amplitude, log diameter, curb drop
+    width_m: float = 0.0  # washboard: extent along the line's normal
+    wavelength_m: float = 0.5
+
+    def height(self, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64)
+        d = self.p1 - self.p0
+        length = float(np.linalg.norm(d))
+        along = d / length
+        normal = np.array([-along[1], along[0]])
+        rel = xy - self.p0
+        a = rel @ along
+        n = rel @ normal
+        on = (a >= 0) & (a <= length)
+        if self.kind == "washboard":
+            inside = on & (n >= 0) & (n <= self.width_m)
+            return np.where(inside, self.size_m * 0.5 * (1 - np.cos(2 * math.pi * n / self.wavelength_m)), 0.0)
+        if self.kind == "log":
+            r = self.size_m / 2
+            return np.where(on & (np.abs(n) < r), np.sqrt(np.clip(r * r - n * n, 0, None)), 0.0)
+        if self.kind == "curb":
+            # ground drops by size_m on the normal's positive side, over 2 cm
+            return np.where(on, -self.size_m * np.clip(n / 0.02, 0.0, 1.0), 0.0)
+        raise WorldError(f"unknown terrain feature kind {self.kind!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Everything the renderer and the kinematics need to know about the world."""
+
+    surfaces: tuple[Surface, ...]
+    ground: Surface  # texture and tiling of the infinite ground plane z = 0
+    moving: dict[str, MovingPath]  # surface name prefix -> path
+    terrain: tuple[TerrainFeature, ...]
+    sky_horizon: float = 190.0
+    sky_zenith: float = 235.0
+    sun_direction: np.ndarray | None = None  # unit vector, world frame
+    sun_bloom_half_width_px: int = 3
+    name: str = "world"
+
+    def surfaces_at(self, t_s: float) -> list[Surface]:
+        if not self.moving:
+            return list(self.surfaces)
+        out = []
+        for s in self.surfaces:
+            path = self.moving.get(s.name.split("/")[0])
+            out.append(s.moved(path.offset(t_s)) if path is not None else s)
+        return out
+
+    def surface(self, name: str) -> Surface:
+        for s in self.surfaces:
+            if s.name == name:
+                return s
+        raise WorldError(f"world {self.name!r} has no surface {name!r}")
+
+    def ground_height(self, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64)
+        h = np.zeros(xy.shape[:-1])
+        for f in self.terrain:
+            h = h + f.height(xy)
+        return h
+
+    def first_hit(self, origin_m: np.ndarray, ray: np.ndarray, t_s: float) -> tuple[float, str]:
+        """Distance and name of the first surface a unit ray hits ("ground", "sky")."""
+        best, name = math.inf, "sky"
+        for s in self.surfaces_at(t_s):
+            t, hit = plane_hits(s, origin_m, ray)
+            if bool(hit) and float(t) < best:
+                best, name = float(t), s.name
+        if ray[2] < 0:
+            tg = -origin_m[2] / ray[2]
+            if tg < best:
+                best, name = float(tg), "ground"
+        return best, name
+
+
+# --------------------------------------------------------------------------- loading
+def _vec(d: dict, key: str, n: int, where: str) -> np.ndarray:
+    try:
+        v = np.asarray(d[key], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise WorldError(f"{where}: missing or bad {key!r}") from exc
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise WorldError(f"{where}: {key!r} must be {n} finite numbers")
+    return v
+
+
+def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
+    if key not in d:
+        if default is None:
+            raise WorldError(f"{where}: missing {key!r}")
+        return default
+    try:
+        v = float(d[key])
+    except (TypeError, ValueError) as exc:
+        raise WorldError(f"{where}: {key!r} must be a number") from exc
+    if not math.isfinite(v):
+        raise WorldError(f"{where}: {key!r} must be finite")
+    return v
+
+
+def box_surfaces(name: str, center_xy: np.ndarray, size: np.ndarray, yaw_rad: float,
+                 texture: Texture, px_per_m: float | None, base_z: float = 0.0,
+                 top: bool = True) -> list[Surface]:
+    """The four outward walls (and optionally the top) of an upright box."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    hx, hy, hz = size / 2.0
+    ctr = np.array([center_xy[0], center_xy[1], base_z])
+    faces = {
+        "+x": (ctr + hx * ex - hy * ey, ey, 2 * hy),
+        "+y": (ctr + hy * ey + hx * ex, -ex, 2 * hx),
+        "-x": (ctr - hx * ex + hy * ey, -ey, 2 * hy),
+        "-y": (ctr - hy * ey - hx * ex, ex, 2 * hx),
+    }
+    out = [Surface(f"{name}/{k}", o, u, up, w, float(size[2]), texture, px_per_m)
+           for k, (o, u, w) in faces.items()]
+    if top:
+        o = ctr - hx * ex - hy * ey + size[2] * up
+        out.append(Surface(f"{name}/top", o, ex, ey, 2 * hx, 2 * hy, texture, px_per_m))
+    return out
+
+
+def load_world(path: str | Path) -> World:
+    """Load a world JSON file (see static/worlds/); WorldError names what is wrong."""
+    path = Path(path)
+    if not path.is_absolute() and not path.exists():
+        path = STATIC_DIR / "worlds" / path
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise WorldError(f"world file not found: {path}") from exc
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise WorldError(f"world file {path} is not valid JSON: {exc}") from exc
+    return world_from_dict(data, str(path), path.stem)
+
+
+def world_from_dict(data: dict, where: str = "world", default_name: str = "world") -> World:
+    """Build a World from its JSON object; `where` names it in errors."""
+    if not isinstance(data, dict):
+        raise WorldError(f"{where} must hold a JSON object")
+    textures: dict[str, Texture] = {}
+
+    def tex(name: str) -> Texture:
+        if name not in textures:
+            textures[name] = Texture.load(name)
+        return textures[name]
+
+    g = data.get("ground", {})
+    ground = Surface("ground", np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
+                     math.inf, math.inf, tex(g.get("texture", "gravel.png")),
+                     _num(g, "px_per_m", where + " ground", 128.0))
+    surfaces: list[Surface] = []
+    moving: dict[str, MovingPath] = {}
+    boxes: dict[str, tuple] = {}
+    for i, b in enumerate(data.get("boxes", [])):
+        w = f"{where} boxes[{i}]"
+        name = str(b.get("name", f"box{i}"))
+        ctr, size = _vec(b, "center", 2, w), _vec(b, "size", 3, w)
+        if np.any(size <= 0):
+            raise WorldError(f"{w}: size must be positive")
+        yaw = math.radians(_num(b, "yaw_deg", w, 0.0))
+        t = tex(str(b.get("texture", "brick.png")))
+        ppm = b.get("px_per_m", 128.0)
+        surfaces += box_surfaces(name, ctr, size, yaw, t, None if ppm is None else float(ppm),
+                                 top=bool(b.get("top", True)))
+        boxes[name] = (ctr, size, yaw)
+        if "path" in b:
+            pts = b["path"]
+            try:
+                times = np.array([float(p["t_s"]) for p in pts])
+                offs = np.array([[*(np.asarray(p["xy"], float) - ctr), 0.0] for p in pts])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise WorldError(f"{w}: bad path") from exc
+            if len(times) < 2 or np.any(np.diff(times) <= 0):
+                raise WorldError(f"{w}: path needs >= 2 points with increasing t_s")
+            moving[name] = MovingPath(times, offs)
+    for i, p in enumerate(data.get("posters", [])):
+        w = f"{where} posters[{i}]"
+        on = p.get("on")
+        if on not in boxes:
+            raise WorldError(f"{w}: 'on' must name a box, got {on!r}")
+        face = p.get("face", "-x")
+        wall = next((s for s in surfaces if s.name == f"{on}/{face}"), None)
+        if wall is None or face == "top":
+            raise WorldError(f"{w}: box {on!r} has no wall {face!r}")
+        pw, ph = _num(p, "width_m", w), _num(p, "height_m", w)
+        along = _num(p, "offset_m", w, 0.0) + wall.width_m / 2 - pw / 2
+        low = _num(p, "center_height_m", w) - ph / 2
+        origin = wall.point(along, low) + 0.02 * wall.normal  # proud of the wall
+        surfaces.append(Surface(str(p.get("name", f"poster{i}")), origin, wall.u_axis,
+                                wall.v_axis, pw, ph, tex(str(p["texture"])), None,
+                                _num(p, "brightness", w, 1.0)))
+    terrain = []
+    for i, f in enumerate(data.get("terrain", [])):
+        w = f"{where} terrain[{i}]"
+        kind = f.get("kind")
+        if kind not in ("washboard", "log", "curb"):
+            raise WorldError(f"{w}: kind must be washboard, log or curb")
+        feat = TerrainFeature(kind, _vec(f, "p0", 2, w), _vec(f, "p1", 2, w),
+                              _num(f, "size_m", w), _num(f, "width_m", w, 0.0),
+                              _num(f, "wavelength_m", w, 0.5))
+        terrain.append(feat)
+        if kind == "log":  # the log is also something the camera sees
+            mid = (feat.p0 + feat.p1) / 2
+            length = float(np.linalg.norm(feat.p1 - feat.p0))
+            yaw = math.atan2(*(feat.p1 - feat.p0)[::-1])
+            surfaces += box_surfaces(f"log{i}", mid, np.array([length, feat.size_m, feat.size_m]),
+                                     yaw, tex("gravel.png"), 256.0)
+    sun = data.get("sun")
+    sun_dir = None
+    if sun:
+        az = math.radians(_num(sun, "azimuth_deg", where + " sun"))
+        el = math.radians(_num(sun, "elevation_deg", where + " sun"))
+        sun_dir = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    sky = data.get("sky", {})
+    return World(tuple(surfaces), ground, moving, tuple(terrain),
+                 _num(sky, "horizon", where, 190.0), _num(sky, "zenith", where, 235.0),
+                 sun_dir, int(_num(sun or {}, "bloom_half_width_px", where, 3.0)),
+                 str(data.get("name", default_name)))

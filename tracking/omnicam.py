@@ -1,0 +1,464 @@
+"""Omnidirectional camera geometry: camera models, virtual views, view bank, panorama.
+
+Frames and angles follow shared/specs/omni-sequence.md, written once here:
+- vehicle frame: x forward, y left, z up; origin at the camera's single viewpoint;
+- direction (azimuth a, elevation e), radians, azimuth from +x toward +y:
+  ray = (cos e cos a, cos e sin a, sin e);
+- pixel centres at integer coordinates.
+
+Everything here is a pure function or an immutable object; lookup tables are built
+once (at construction) and only applied per frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+# --------------------------------------------------------------------------- directions
+def _finite(name: str, a: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (got NaN or inf)")
+    return a
+
+
+def direction_to_ray(azimuth_rad: Any, elevation_rad: Any) -> np.ndarray:
+    """Unit rays (..., 3) in the vehicle frame for directions in radians."""
+    a = _finite("azimuth_rad", np.asarray(azimuth_rad, dtype=np.float64))
+    e = _finite("elevation_rad", np.asarray(elevation_rad, dtype=np.float64))
+    ce = np.cos(e)
+    return np.stack([ce * np.cos(a), ce * np.sin(a), np.sin(e)], axis=-1)
+
+
+def ray_to_direction(rays: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(azimuth_rad in (-pi, pi], elevation_rad) of rays (..., 3); rays need not be unit."""
+    r = _check_rays(rays)
+    az = np.arctan2(r[..., 1], r[..., 0])
+    az = np.where(az <= -math.pi, az + TWO_PI, az)
+    el = np.arctan2(r[..., 2], np.hypot(r[..., 0], r[..., 1]))
+    return az, el
+
+
+def wrap_angle(a: Any) -> np.ndarray:
+    """Angle(s) wrapped to (-pi, pi]."""
+    w = np.mod(np.asarray(a, dtype=np.float64) + math.pi, TWO_PI) - math.pi
+    return np.where(w <= -math.pi, w + TWO_PI, w)
+
+
+def angle_between(rays_a: Any, rays_b: Any) -> np.ndarray:
+    """Angle in radians between rays (..., 3), numerically safe near 0 and pi."""
+    a = _normalise(_check_rays(rays_a))
+    b = _normalise(_check_rays(rays_b))
+    cross = np.linalg.norm(np.cross(a, b), axis=-1)
+    return np.arctan2(cross, np.sum(a * b, axis=-1))
+
+
+def _check_rays(rays: Any) -> np.ndarray:
+    r = np.asarray(rays, dtype=np.float64)
+    if r.shape[-1:] != (3,):
+        raise ValueError(f"rays must have shape (..., 3), got {r.shape}")
+    return _finite("rays", r)
+
+
+def _check_pixels(pixels: Any) -> np.ndarray:
+    p = np.asarray(pixels, dtype=np.float64)
+    if p.shape[-1:] != (2,):
+        raise ValueError(f"pixels must have shape (..., 2), got {p.shape}")
+    return _finite("pixels", p)
+
+
+def _normalise(r: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(r, axis=-1, keepdims=True)
+    if np.any(n == 0.0):
+        raise ValueError("rays must not be zero vectors")
+    return r / n
+
+
+# ------------------------------------------------------------------------ camera models
+@dataclass(frozen=True)
+class UnifiedCamera:
+    """Unified sphere model of a central catadioptric camera (xi = 1: paraboloid).
+
+    A unit ray (x, y, z) lands at u = cx + gamma*y/(xi - z), v = cy - gamma*x/(xi - z).
+    Only rays with elevation in [min_elevation_rad, max_elevation_rad] are imaged.
+    """
+
+    xi: float = 1.0
+    gamma: float = 160.0
+    cx: float = 319.5
+    cy: float = 319.5
+    width: int = 640
+    height: int = 640
+    min_elevation_rad: float = math.radians(-55.0)
+    max_elevation_rad: float = math.radians(35.0)
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.xi <= 1.0):
+            raise ValueError(f"xi must be in (0, 1], got {self.xi}")
+        if self.gamma <= 0 or self.width <= 0 or self.height <= 0:
+            raise ValueError("gamma, width and height must be positive")
+        if not self.min_elevation_rad < self.max_elevation_rad:
+            raise ValueError("min_elevation must be below max_elevation")
+
+    def project(self, rays: Any) -> np.ndarray:
+        """Disc pixels (..., 2) = (u, v) of rays (..., 3) in the vehicle frame."""
+        r = _normalise(_check_rays(rays))
+        w = self.xi - r[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = self.cx + self.gamma * r[..., 1] / w
+            v = self.cy - self.gamma * r[..., 0] / w
+        return np.stack([u, v], axis=-1)
+
+    def lift(self, pixels: Any) -> np.ndarray:
+        """Unit rays (..., 3) of disc pixels (..., 2); the root on the mirror's side."""
+        p = _check_pixels(pixels)
+        a = -(p[..., 1] - self.cy) / self.gamma  # x / (xi - z)
+        b = (p[..., 0] - self.cx) / self.gamma  # y / (xi - z)
+        r2 = a * a + b * b
+        xi = self.xi
+        w = (xi + np.sqrt(1.0 + r2 * (1.0 - xi * xi))) / (r2 + 1.0)
+        return np.stack([a * w, b * w, xi - w], axis=-1)
+
+    def imaged(self, rays: Any) -> np.ndarray:
+        """True where a ray lies within the mirror's elevation range and the frame."""
+        _, el = ray_to_direction(rays)
+        uv = self.project(rays)
+        inside = (
+            (uv[..., 0] > -0.5)
+            & (uv[..., 0] < self.width - 0.5)
+            & (uv[..., 1] > -0.5)
+            & (uv[..., 1] < self.height - 0.5)
+        )
+        return (el >= self.min_elevation_rad) & (el <= self.max_elevation_rad) & inside
+
+    def nominal_pixel_angle_rad(self) -> float:
+        """Angle one pixel spans at the horizon (for texture level-of-detail)."""
+        return 1.0 / self.gamma * (2.0 / (1.0 + self.xi))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> UnifiedCamera:
+        return cls(
+            xi=float(d["xi"]),
+            gamma=float(d["gamma"]),
+            cx=float(d["cx"]),
+            cy=float(d["cy"]),
+            width=int(d["width"]),
+            height=int(d["height"]),
+            min_elevation_rad=math.radians(float(d.get("min_elevation_deg", -90.0))),
+            max_elevation_rad=math.radians(float(d.get("max_elevation_deg", 90.0))),
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            "model": "unified",
+            "xi": self.xi,
+            "gamma": self.gamma,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+            "min_elevation_deg": math.degrees(self.min_elevation_rad),
+            "max_elevation_deg": math.degrees(self.max_elevation_rad),
+        }
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Pinhole camera looking along +x of its frame; image x to the right (-y), y down (-z)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def project(self, rays: Any) -> np.ndarray:
+        """Pixels (..., 2) of rays (..., 3); NaN for rays not in front of the camera."""
+        r = _check_rays(rays)
+        depth = np.where(r[..., 0] > 0, r[..., 0], np.nan)
+        u = self.cx + self.fx * (-r[..., 1]) / depth
+        v = self.cy + self.fy * (-r[..., 2]) / depth
+        return np.stack([u, v], axis=-1)
+
+    def lift(self, pixels: Any) -> np.ndarray:
+        p = _check_pixels(pixels)
+        x = np.ones(p.shape[:-1])
+        y = -(p[..., 0] - self.cx) / self.fx
+        z = -(p[..., 1] - self.cy) / self.fy
+        return _normalise(np.stack([x, y, z], axis=-1))
+
+    def imaged(self, rays: Any) -> np.ndarray:
+        uv = self.project(rays)
+        with np.errstate(invalid="ignore"):
+            return (
+                (uv[..., 0] > -0.5)
+                & (uv[..., 0] < self.width - 0.5)
+                & (uv[..., 1] > -0.5)
+                & (uv[..., 1] < self.height - 0.5)
+            )
+
+    def nominal_pixel_angle_rad(self) -> float:
+        return 1.0 / self.fx
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PinholeCamera:
+        return cls(
+            fx=float(d["fx"]),
+            fy=float(d["fy"]),
+            cx=float(d["cx"]),
+            cy=float(d["cy"]),
+            width=int(d["width"]),
+            height=int(d["height"]),
+        )
+
+    def to_dict(self) -> dict:
+        return {"model": "pinhole", "fx": self.fx, "fy": self.fy, "cx": self.cx,
+                "cy": self.cy, "width": self.width, "height": self.height}
+
+
+Camera = UnifiedCamera | PinholeCamera
+
+
+def camera_from_dict(d: dict) -> Camera:
+    """Camera model from a camera.json dictionary; ValueError on anything malformed."""
+    if not isinstance(d, dict):
+        raise ValueError("camera.json must hold an object")
+    model = d.get("model")
+    try:
+        if model == "unified":
+            return UnifiedCamera.from_dict(d)
+        if model == "pinhole":
+            return PinholeCamera.from_dict(d)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"camera.json: missing or bad field {exc}") from exc
+    raise ValueError(f"camera.json: unknown model {model!r} (expected 'unified' or 'pinhole')")
+
+
+def pixel_ray_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Rays (H, W, 3) float32 of every pixel centre, and the imaged mask (H, W)."""
+    v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
+    rays = camera.lift(np.stack([u, v], axis=-1))
+    mask = camera.imaged(rays)
+    return rays.astype(np.float32), mask
+
+
+# ----------------------------------------------------------------------- virtual views
+@dataclass(frozen=True)
+class VirtualView:
+    """A virtual perspective view looking along (azimuth_rad, altitude_rad).
+
+    Columns run along r = (sin a, -cos a, 0), rows along d = c x r; principal point
+    ((width-1)/2, (height-1)/2); focal length f in pixels.
+    """
+
+    azimuth_rad: float
+    altitude_rad: float
+    width: int = 300
+    height: int = 200
+    f: float = 175.0
+
+    def __post_init__(self) -> None:
+        for name in ("azimuth_rad", "altitude_rad", "f"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"view {name} must be finite")
+        if self.width < 2 or self.height < 2 or self.f <= 0:
+            raise ValueError("view width/height must be >= 2 and f > 0")
+        if abs(self.altitude_rad) >= math.pi / 2:
+            raise ValueError("view altitude must be within (-90, 90) degrees")
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """R (3, 3), vehicle -> view: rows r (right), d (down), c (forward)."""
+        a, e = self.azimuth_rad, self.altitude_rad
+        c = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+        r = np.array([math.sin(a), -math.cos(a), 0.0])
+        d = np.cross(c, r)
+        return np.stack([r, d, c])
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array(
+            [[self.f, 0.0, (self.width - 1) / 2.0], [0.0, self.f, (self.height - 1) / 2.0],
+             [0.0, 0.0, 1.0]]
+        )
+
+    def pixel_to_ray(self, pixels: Any) -> np.ndarray:
+        """Unit rays (..., 3), vehicle frame, of view pixels (..., 2)."""
+        p = _check_pixels(pixels)
+        cam = np.stack(
+            [p[..., 0] - (self.width - 1) / 2.0, p[..., 1] - (self.height - 1) / 2.0,
+             np.full(p.shape[:-1], self.f)],
+            axis=-1,
+        )
+        return _normalise(cam @ self.rotation)
+
+    def ray_to_pixel(self, rays: Any) -> np.ndarray:
+        """View pixels (..., 2) of rays (..., 3); NaN for rays behind the view."""
+        cam = _check_rays(rays) @ self.rotation.T
+        z = np.where(cam[..., 2] > 1e-12, cam[..., 2], np.nan)
+        return np.stack(
+            [self.f * cam[..., 0] / z + (self.width - 1) / 2.0,
+             self.f * cam[..., 1] / z + (self.height - 1) / 2.0],
+            axis=-1,
+        )
+
+    def contains(self, pixels: Any, margin_px: float = 0.0) -> np.ndarray:
+        p = np.asarray(pixels, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            return (
+                (p[..., 0] >= margin_px)
+                & (p[..., 0] <= self.width - 1 - margin_px)
+                & (p[..., 1] >= margin_px)
+                & (p[..., 1] <= self.height - 1 - margin_px)
+            )
+
+    @classmethod
+    def from_dict(cls, d: dict) -> VirtualView:
+        """From init.json's view object (degrees)."""
+        return cls(
+            azimuth_rad=math.radians(float(d["azimuth_deg"])),
+            altitude_rad=math.radians(float(d["altitude_deg"])),
+            width=int(d.get("width", 300)),
+            height=int(d.get("height", 200)),
+            f=float(d.get("f", 175.0)),
+        )
+
+    def to_dict(self) -> dict:
+        return {"azimuth_deg": math.degrees(self.azimuth_rad),
+                "altitude_deg": math.degrees(self.altitude_rad),
+                "width": self.width, "height": self.height, "f": self.f}
+
+
+def view_transfer_homography(view_from: VirtualView, view_to: VirtualView) -> np.ndarray:
+    """H (3, 3) mapping pixels of view_from to view_to: H = K2 R2 R1^T K1^-1."""
+    return view_to.K @ view_to.rotation @ view_from.rotation.T @ np.linalg.inv(view_from.K)
+
+
+def apply_homography(H: np.ndarray, pixels: Any) -> np.ndarray:
+    p = _check_pixels(pixels)
+    h = p @ H[:, :2].T + H[:, 2]
+    return h[..., :2] / h[..., 2:3]
+
+
+@dataclass(frozen=True, eq=False)
+class ViewLUT:
+    """A virtual view with its lookup table into one camera's image (built once)."""
+
+    view: VirtualView
+    camera: Camera
+    map_x: np.ndarray = field(repr=False)
+    map_y: np.ndarray = field(repr=False)
+
+    @classmethod
+    def build(cls, camera: Camera, view: VirtualView) -> ViewLUT:
+        v, u = np.mgrid[0 : view.height, 0 : view.width].astype(np.float64)
+        rays = view.pixel_to_ray(np.stack([u, v], axis=-1))
+        uv = camera.project(rays)
+        uv[~camera.imaged(rays)] = -1e4  # outside the mirror: black (remap border)
+        uv = np.nan_to_num(uv, nan=-1e4)
+        return cls(view, camera, np.ascontiguousarray(uv[..., 0], dtype=np.float32),
+                   np.ascontiguousarray(uv[..., 1], dtype=np.float32))
+
+    def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The whole view remapped from a camera image (bilinear)."""
+        return cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR, dst=out,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+    def render_roi(self, image: np.ndarray, x0: int, y0: int, w: int, h: int,
+                   out: np.ndarray | None = None) -> np.ndarray:
+        """Only the sub-window [x0, x0+w) x [y0, y0+h) of the view (clipped to it)."""
+        x0, y0 = max(0, x0), max(0, y0)
+        x1, y1 = min(self.view.width, x0 + w), min(self.view.height, y0 + h)
+        return cv2.remap(image, self.map_x[y0:y1, x0:x1], self.map_y[y0:y1, x0:x1],
+                         cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0)
+
+    @property
+    def nbytes(self) -> int:
+        return self.map_x.nbytes + self.map_y.nbytes
+
+
+BANK_AZIMUTHS = 16
+BANK_ALTITUDES_DEG = (-25.0, 0.0, 20.0)
+
+
+class ViewBank:
+    """Precomputed views: 16 azimuths x 3 altitudes (the paper's choice), built once."""
+
+    def __init__(self, camera: Camera, azimuths: int = BANK_AZIMUTHS,
+                 altitudes_deg: tuple[float, ...] = BANK_ALTITUDES_DEG, width: int = 300,
+                 height: int = 200, f: float = 175.0) -> None:
+        self.camera = camera
+        self.luts: list[ViewLUT] = []
+        for alt in altitudes_deg:
+            for k in range(azimuths):
+                az = float(wrap_angle(k * TWO_PI / azimuths))
+                view = VirtualView(az, math.radians(alt), width, height, f)
+                self.luts.append(ViewLUT.build(camera, view))
+        self._axes = np.array([lut.view.rotation[2] for lut in self.luts])
+
+    def nearest(self, ray: Any) -> ViewLUT:
+        """The bank view whose optical axis is closest to a ray (3,)."""
+        r = _normalise(_check_rays(ray).reshape(3))
+        return self.luts[int(np.argmax(self._axes @ r))]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(lut.nbytes for lut in self.luts)
+
+    def __len__(self) -> int:
+        return len(self.luts)
+
+
+# --------------------------------------------------------------------------- panorama
+class Panorama:
+    """Equirectangular unwrap of the camera image, 360 deg of azimuth, by lookup table.
+
+    Column 0 is azimuth +180 deg (behind, on the left) and azimuth decreases to the right,
+    so forward is in the middle and left is left; row 0 is the top elevation.
+    """
+
+    def __init__(self, camera: Camera, width: int = 1024,
+                 min_elevation_rad: float | None = None,
+                 max_elevation_rad: float | None = None) -> None:
+        self.camera = camera
+        self.min_el = (min_elevation_rad if min_elevation_rad is not None
+                       else getattr(camera, "min_elevation_rad", -math.pi / 4))
+        self.max_el = (max_elevation_rad if max_elevation_rad is not None
+                       else getattr(camera, "max_elevation_rad", math.pi / 4))
+        self.width = int(width)
+        self.px_per_rad = self.width / TWO_PI
+        self.height = max(2, int(round((self.max_el - self.min_el) * self.px_per_rad)))
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        az, el = self.pixel_to_direction(np.stack([u, v], axis=-1))
+        rays = direction_to_ray(az, el)
+        uv = camera.project(rays)
+        uv[~camera.imaged(rays)] = -1e4
+        uv = np.nan_to_num(uv, nan=-1e4)
+        self.map_x = np.ascontiguousarray(uv[..., 0], dtype=np.float32)
+        self.map_y = np.ascontiguousarray(uv[..., 1], dtype=np.float32)
+
+    def pixel_to_direction(self, pixels: Any) -> tuple[np.ndarray, np.ndarray]:
+        p = _check_pixels(pixels)
+        az = wrap_angle(math.pi - (p[..., 0] + 0.5) / self.px_per_rad)
+        el = self.max_el - (p[..., 1] + 0.5) * (self.max_el - self.min_el) / self.height
+        return az, el
+
+    def direction_to_pixel(self, azimuth_rad: Any, elevation_rad: Any) -> np.ndarray:
+        az = wrap_angle(azimuth_rad)
+        u = (math.pi - az) * self.px_per_rad - 0.5
+        v = (self.max_el - np.asarray(elevation_rad, dtype=np.float64)) * self.height / (
+            self.max_el - self.min_el) - 0.5
+        return np.stack(np.broadcast_arrays(u, v), axis=-1)
+
+    def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        return cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR, dst=out,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
