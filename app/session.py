@@ -39,7 +39,7 @@ class Snapshot:
     speed_limit_m_s: float
     cycle_s: float
     cycles: int
-    notices: tuple[str, ...] = ()
+    notices: tuple[str, ...] = ()  # said during this cycle
 
 
 class Session:
@@ -63,6 +63,7 @@ class Session:
         self._snapshot: Snapshot | None = None
         self._snap_lock = threading.Lock()
         self._notices: list[str] = []
+        self.notice_log: list[str] = []  # every notice, for UIs that sample snapshots
         self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
 
     # ------------------------------------------------------------------ loop
@@ -120,6 +121,12 @@ class Session:
 
     def notice(self, text: str) -> None:
         self._notices.append(text)
+        self.notice_log.append(text)
+        if len(self.notice_log) > 1000:
+            del self.notice_log[:500]  # the UI only reads recent ones
+
+    def notices_since(self, seen: int) -> list[str]:
+        return list(self.notice_log[seen:]) if seen < len(self.notice_log) else []
 
     # --------------------------------------------------------------- intents
     def _apply(self, intent, frame: Frame) -> None:

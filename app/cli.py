@@ -1,0 +1,77 @@
+"""omniteleop: the console on a vehicle (the loopback simulator by default)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from drivers.errors import OmniteleopError
+
+DEFAULT_VEHICLE = "sim://skid-steer"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="omniteleop", description=__doc__)
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE,
+                   help="vehicle URL (default %(default)s), e.g. sim://skid-steer?scenario=street")
+    p.add_argument("--camera", default=None,
+                   help="camera source: a sequence folder (default: the vehicle's own camera)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
+    p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
+    p.add_argument("--speed-limit", type=float, default=0.5, help="m/s (default %(default)s)")
+    return p
+
+
+def open_camera(spec: str):
+    from tracking.sequence import SequenceCamera
+
+    return SequenceCamera(spec, realtime=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.session import Session
+    from app.ui import OperatorUI
+    from drivers import open_vehicle
+
+    url = args.vehicle
+    if url.startswith("sim://") and "realtime=" not in url:
+        url += ("&" if "?" in url else "?") + "realtime=1"
+    vehicle = open_vehicle(url)
+    try:
+        camera = open_camera(args.camera) if args.camera else getattr(vehicle, "camera", None)
+        if camera is None:
+            raise OmniteleopError(f"{args.vehicle} has no camera of its own: pass --camera")
+        session = Session(vehicle, camera, speed_limit_m_s=args.speed_limit)
+        ui = OperatorUI(session, host=args.host, port=args.port)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
+        loop.start()
+        ui.start()
+        print(f"omniteleop: {args.vehicle} — open {ui.url}", flush=True)
+        try:
+            while loop.is_alive() and not stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        stop.set()
+        loop.join(timeout=2.0)
+        ui.stop()
+    finally:
+        vehicle.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except OmniteleopError as exc:
+        print(f"omniteleop: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,258 @@
+"""The operator's page (viser): live panorama and tracker view, status, E-STOP.
+
+Images are planes in the 3D scene in front of a fixed camera, so scene clicks and
+rectangle drags give exact image pixels (shared/notes/viser-in-the-browser.md). The UI
+only posts intents to the session's inbox and reads the snapshot it publishes.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import viser
+
+from app.intents import Cancel, Designate, EStop, Resume, SetSpeedLimit
+from app.session import Session, Snapshot
+from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
+
+UNITS_PER_PX = 0.01  # scene units per image pixel
+CAMERA_FOV_RAD = math.radians(60.0)
+STATE_COLOURS = {"tracking": (0, 220, 0), "recovering": (255, 200, 0), "lost": (255, 40, 40)}
+
+
+@dataclass(frozen=True)
+class ImagePlane:
+    """An image shown on the scene plane z = 0: +x image right, +y image down."""
+
+    name: str
+    width_px: int
+    height_px: int
+    centre_xy: tuple[float, float]
+    units_per_px: float
+
+    def pixel_of(self, x: float, y: float) -> tuple[float, float]:
+        """Image pixel (pixel centres at integers) of a point on the plane."""
+        left = self.centre_xy[0] - self.width_px * self.units_per_px / 2
+        top = self.centre_xy[1] - self.height_px * self.units_per_px / 2
+        return (x - left) / self.units_per_px - 0.5, (y - top) / self.units_per_px - 0.5
+
+    def point_of(self, px: float, py: float) -> tuple[float, float]:
+        left = self.centre_xy[0] - self.width_px * self.units_per_px / 2
+        top = self.centre_xy[1] - self.height_px * self.units_per_px / 2
+        return left + (px + 0.5) * self.units_per_px, top + (py + 0.5) * self.units_per_px
+
+    def contains(self, px: float, py: float) -> bool:
+        return -0.5 <= px <= self.width_px - 0.5 and -0.5 <= py <= self.height_px - 0.5
+
+
+@dataclass(frozen=True)
+class Layout:
+    panorama: ImagePlane
+    view: ImagePlane
+    total_height: float
+
+    @classmethod
+    def make(cls, pano_w: int, pano_h: int, view_w: int, view_h: int) -> Layout:
+        u = UNITS_PER_PX
+        gap = 0.2
+        total_h = pano_h * u + gap + view_h * u * 1.5
+        top = -total_h / 2
+        pano = ImagePlane("panorama", pano_w, pano_h, (0.0, top + pano_h * u / 2), u)
+        view = ImagePlane("view", view_w, view_h,
+                          (0.0, top + pano_h * u + gap + view_h * u * 0.75), u * 1.5)
+        return cls(pano, view, total_h)
+
+    def fit_distance(self, aspect: float) -> float:
+        """Camera distance that shows both images whole in a canvas of this aspect."""
+        t = math.tan(CAMERA_FOV_RAD / 2)
+        half_w = self.panorama.width_px * self.panorama.units_per_px / 2 * 1.02
+        return max(half_w / (t * max(aspect, 0.1)), self.total_height / 2 * 1.02 / t)
+
+
+def screen_ray(wxyz, position, fov_rad: float, aspect: float, u: float, v: float):
+    """World ray (origin, direction) through screen point (u, v) in 0..1 (OpenCV style)."""
+    w, x, y, z = wxyz
+    R = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    t = math.tan(fov_rad / 2)
+    d = R @ np.array([(2 * u - 1) * t * aspect, (2 * v - 1) * t, 1.0])
+    return np.asarray(position, dtype=np.float64), d / np.linalg.norm(d)
+
+
+def plane_point(origin: np.ndarray, direction: np.ndarray) -> tuple[float, float] | None:
+    """Where a ray meets the image plane z = 0, or None if it does not."""
+    if abs(direction[2]) < 1e-12:
+        return None
+    t = -origin[2] / direction[2]
+    if t <= 0:
+        return None
+    p = origin + t * direction
+    return float(p[0]), float(p[1])
+
+
+class OperatorUI:
+    """Serves the page and draws the session's snapshots at its own rate."""
+
+    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080,
+                 panorama_width: int = 1024, rate_hz: float = 10.0) -> None:
+        self.session = session
+        self.panorama = Panorama(session.camera.model, panorama_width)
+        self.default_lut = ViewLUT.build(session.camera.model, VirtualView(0.0, 0.0))
+        self.rate_hz = rate_hz
+        self.layout = Layout.make(self.panorama.width, self.panorama.height,
+                                  self.default_lut.view.width, self.default_lut.view.height)
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.url = f"http://{host}:{self.server.get_port()}/"
+        self._stop = threading.Event()
+        self._current_lut: ViewLUT = self.default_lut
+        self.frames_shown = 0
+        self._notices_seen = 0
+        self._build()
+        self._thread = threading.Thread(target=self._loop, name="ui", daemon=True)
+
+    # ---------------------------------------------------------------- page
+    def _build(self) -> None:
+        s = self.server
+        s.scene.set_up_direction("-y")
+        s.scene.configure_default_lights(enabled=False, cast_shadow=False)
+        s.gui.configure_theme(show_logo=False, show_share_button=False)
+        s.gui.main_panel.dock_right()
+        s.initial_camera.position = (0.0, 0.0, -self.layout.fit_distance(16 / 9))
+        s.initial_camera.look_at = (0.0, 0.0, 0.0)
+        s.initial_camera.up = (0.0, -1.0, 0.0)
+        s.initial_camera.fov = CAMERA_FOV_RAD
+        L = self.layout
+        blank_p = np.zeros((self.panorama.height, self.panorama.width, 3), np.uint8)
+        blank_v = np.zeros((L.view.height_px, L.view.width_px, 3), np.uint8)
+        self.pano_handle = s.scene.add_image(
+            "/panorama", blank_p, L.panorama.width_px * L.panorama.units_per_px,
+            L.panorama.height_px * L.panorama.units_per_px, format="jpeg", jpeg_quality=80,
+            cast_shadow=False, receive_shadow=False, position=(*L.panorama.centre_xy, 0.0))
+        self.view_handle = s.scene.add_image(
+            "/view", blank_v, L.view.width_px * L.view.units_per_px,
+            L.view.height_px * L.view.units_per_px, format="jpeg", jpeg_quality=85,
+            cast_shadow=False, receive_shadow=False, position=(*L.view.centre_xy, 0.0))
+        self.status = s.gui.add_markdown("starting…")
+        self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
+        self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
+        self.cancel = s.gui.add_button("Cancel target")
+        cap = self.session.vehicle.capabilities.max_forward_m_s
+        self.speed = s.gui.add_slider("Speed limit (m/s)", min=0.0, max=cap, step=0.05,
+                                      initial_value=self.session.speed_limit_m_s)
+        self.help = s.gui.add_markdown(
+            "Drag a box around a target on the panorama or the view to drive to it.")
+        self.estop.on_click(lambda _: self.session.inbox.put(EStop("button")))
+        self.resume.on_click(lambda _: self.session.inbox.put(Resume()))
+        self.cancel.on_click(lambda _: self.session.inbox.put(Cancel()))
+        self.speed.on_update(lambda _: self.session.inbox.put(SetSpeedLimit(self.speed.value)))
+        s.scene.on_rect_select()(self._on_rect)
+        s.on_client_connect(self._on_connect)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        def snap_back(cam) -> None:  # the page is a 2D console: keep the camera still
+            home = np.array([0.0, 0.0, -self.layout.fit_distance(cam.aspect)])
+            if np.linalg.norm(np.asarray(cam.position) - home) > 1e-4 or abs(
+                    cam.fov - CAMERA_FOV_RAD) > 1e-6:
+                with client.atomic():
+                    cam.fov = CAMERA_FOV_RAD
+                    cam.position, cam.look_at, cam.up_direction = home, (0, 0, 0), (0, -1, 0)
+
+        client.camera.on_update(snap_back)
+        snap_back(client.camera)
+
+    def _on_rect(self, event) -> None:
+        cam = event.client.camera
+        pts = []
+        for u, v in (event.screen_min, (event.screen_max[0], event.screen_min[1]),
+                     event.screen_max, (event.screen_min[0], event.screen_max[1])):
+            o, d = screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v)
+            p = plane_point(o, d)
+            if p is None:
+                return
+            pts.append(p)
+        self.designate_plane_box(np.array(pts))
+
+    def designate_plane_box(self, pts: np.ndarray) -> str:
+        """A box on the scene plane (TL, TR, BR, BL) -> a Designate intent, or a notice."""
+        L = self.layout
+        for plane in (L.panorama, L.view):
+            px = np.array([plane.pixel_of(x, y) for x, y in pts])
+            inside = [plane.contains(*p) for p in px]
+            if all(inside):
+                break
+        else:
+            return self._tell("drag ignored: the box must lie inside the panorama or the view")
+        w, h = px[:, 0].max() - px[:, 0].min(), px[:, 1].max() - px[:, 1].min()
+        if w < 4 or h < 4:
+            return self._tell("drag ignored: the box is too small (at least 4 x 4 pixels)")
+        if plane is L.panorama:
+            az, el = self.panorama.pixel_to_direction(px)
+        else:
+            az, el = ray_to_direction(self._current_lut.view.pixel_to_ray(px))
+        self.session.inbox.put(Designate(np.stack([az, el], axis=-1), plane.name))
+        return "designated"
+
+    def _tell(self, text: str) -> str:
+        for client in self.server.get_clients().values():
+            client.add_notification("omniteleop", text, auto_close_seconds=4.0)
+        return text
+
+    # ---------------------------------------------------------------- drawing
+    def start(self) -> None:
+        self._thread.start()
+
+    def _loop(self) -> None:
+        period = 1.0 / self.rate_hz
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            snap = self.session.snapshot
+            if snap is not None:
+                try:
+                    self.draw(snap)
+                except Exception as exc:  # a drawing fault must never touch the vehicle
+                    self.status.content = f"UI error: {exc}"
+            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def draw(self, snap: Snapshot) -> None:
+        track = snap.track
+        pano = cv2.cvtColor(self.panorama.render(snap.frame.image), cv2.COLOR_GRAY2RGB)
+        self._current_lut = snap.lut or self.default_lut
+        view = cv2.cvtColor(self._current_lut.render(snap.frame.image), cv2.COLOR_GRAY2RGB)
+        if track is not None:
+            colour = STATE_COLOURS.get(track.status, (255, 255, 255))
+            c = self.panorama.direction_to_pixel(track.corners_rad[:, 0], track.corners_rad[:, 1])
+            if np.ptp(c[:, 0]) < self.panorama.width / 2:  # not split by the seam
+                cv2.polylines(pano, [np.round(c).astype(np.int32)], True, colour, 2)
+            x0, y0, x1, y1 = (int(round(v)) for v in track.search_box_view_px)
+            cv2.rectangle(view, (x0, y0), (x1, y1), (80, 160, 255), 1)  # search region
+            cv2.polylines(view, [np.round(track.corners_view_px).astype(np.int32)], True, colour, 1)
+        self.pano_handle.image = pano
+        self.view_handle.image = view
+        self.frames_shown += 1
+        t = snap.telemetry
+        lines = [
+            f"**{snap.mode_status}** · tracker: {track.status if track else '—'}",
+            f"speed {t.forward_m_s if t else 0:.2f} m/s (cmd {snap.command.forward_m_s:.2f},"
+            f" limit {snap.speed_limit_m_s:.2f}) · yaw rate cmd {snap.command.yaw_rate_rad_s:.2f} rad/s",
+        ]
+        if track is not None:
+            lines.append(f"residual {track.residual:.2f} · correlation {track.correlation:.2f} ·"
+                         f" tracker {track.time_s * 1000:.1f} ms")
+        self.status.content = "  \n".join(lines)
+        for n in self.session.notices_since(self._notices_seen):
+            self._tell(n)
+            self._notices_seen += 1
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self.server.stop()
