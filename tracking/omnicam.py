@@ -136,7 +136,9 @@ class UnifiedCamera:
             & (uv[..., 1] > -0.5)
             & (uv[..., 1] < self.height - 0.5)
         )
-        return (el >= self.min_elevation_rad) & (el <= self.max_elevation_rad) & inside
+        # rays with z >= xi land on the model's other sheet: never imaged
+        sheet = _normalise(_check_rays(rays))[..., 2] < self.xi
+        return (el >= self.min_elevation_rad) & (el <= self.max_elevation_rad) & inside & sheet
 
     def nominal_pixel_angle_rad(self) -> float:
         """Angle one pixel spans at the horizon (for texture level-of-detail)."""

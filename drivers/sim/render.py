@@ -59,8 +59,9 @@ class RayCaster:
         R_cw = R_wc.T.astype(np.float64)
         for s in surfaces:
             self._draw_surface(s, R_cw, C, depth, img)
+        bloom = None
         if self.world.sun_direction is not None:
-            self._sun(R_cw, depth, img, effects.blooming)
+            bloom = self._sun(R_cw, depth, img, effects.blooming)
         out = img
         if effects.gain != 1.0:
             out = cv2.convertScaleAbs(img, alpha=effects.gain)
@@ -69,13 +70,16 @@ class RayCaster:
             out = cv2.add(out, self._noise, dtype=cv2.CV_8U)
         else:
             out = out.copy()
-        return cv2.multiply(out, self._mask_u8)
+        out = cv2.multiply(out, self._mask_u8)
+        if bloom is not None:  # a CCD smears the charge along the whole column
+            out[:, bloom[0] : bloom[1]] = 255
+        return out
 
     def _sky_and_ground(self, R_wc: np.ndarray, C: np.ndarray, depth: np.ndarray,
                         img: np.ndarray) -> None:
         w = self.world
         # sky: brightness by world elevation, whole image
-        rz = cv2.transform(self.rays, R_wc[2:3])[..., 0]
+        rz = cv2.transform(self.rays, R_wc[2:3]).reshape(self.mask.shape)
         sky = np.maximum(rz, np.float32(0)) * np.float32(w.sky_zenith - w.sky_horizon) + np.float32(w.sky_horizon)
         img[...] = sky.astype(np.uint8)
         x0, y0, x1, y1 = self._ground_bbox(R_wc)
@@ -187,16 +191,19 @@ class RayCaster:
         cv2.copyTo(vals, hit_u8, img[y0:y1, x0:x1])
         cv2.copyTo(t, hit_u8, dsub)
 
-    def _sun(self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray, blooming: bool) -> None:
+    def _sun(self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray,
+             blooming: bool) -> tuple[int, int] | None:
+        """Draw the sun if it is in view; the columns it blooms, if any."""
         sun_cam = R_cw @ self.world.sun_direction
         if not bool(self.camera.imaged(sun_cam)):
-            return
+            return None
         u, v = self.camera.project(sun_cam)
         H, W = img.shape
         ui, vi = int(round(u)), int(round(v))
         if not (0 <= ui < W and 0 <= vi < H) or np.isfinite(depth[vi, ui]):
-            return  # occluded by something: no sun, no bloom
+            return None  # occluded by something: no sun, no bloom
         cv2.circle(img, (ui, vi), 5, 255, -1)
         if blooming and isinstance(self.camera, UnifiedCamera):
             hw = self.world.sun_bloom_half_width_px
-            img[:, max(0, ui - hw) : min(W, ui + hw + 1)] = 255
+            return max(0, ui - hw), min(W, ui + hw + 1)
+        return None

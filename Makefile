@@ -1,0 +1,38 @@
+# Two commands do all the set-up on a fresh machine:
+#   make run    venv + install + the app on the simulator (prints the URL)
+#   make test   venv + test extra + Debian's chromium, then the whole suite
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+ARGS ?=
+
+.PHONY: run test bench lint chromium install install-test
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+install: $(VENV)/.installed
+install-test: $(VENV)/.installed-test
+
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium; }
+
+run: $(VENV)/.installed
+	$(VENV)/bin/omniteleop $(ARGS)
+
+test: $(VENV)/.installed-test chromium
+	$(PY) -m pytest -q
+
+bench: $(VENV)/.installed-test
+	$(PY) -m tests.bench.bench_foundation
+
+lint: $(VENV)/.installed-test
+	$(VENV)/bin/ruff check app drivers tracking tests

@@ -1,0 +1,127 @@
+"""The loopback simulator: rendering, blooming, noise, kinematics, terrain, safety."""
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers import VehicleNotAvailableError, VelocityCommand, open_vehicle
+from drivers.errors import ConfigError
+from drivers.sim.kinematics import SkidSteerParams, SkidSteerState, body_pose_on_terrain, step_skid_steer
+from drivers.sim.render import ImagingEffects, RayCaster
+from drivers.sim.scenario import load_scenario
+from drivers.sim.simulation import Simulation
+from drivers.sim.world import WorldError, load_world, world_from_dict
+from tracking.frames import Pose
+from tracking.omnicam import UnifiedCamera
+
+
+def test_render_shapes_mask_and_determinism():
+    world = load_world("street.json")
+    rc = RayCaster(world, UnifiedCamera(), seed=3)
+    img = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=0))
+    assert img.shape == (640, 640) and img.dtype == np.uint8
+    assert img[~rc.mask].max() == 0  # outside the mirror: black
+    assert img[rc.mask].std() > 20
+    again = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=0))
+    assert np.array_equal(img, again)
+    noisy = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=3.0))
+    d = noisy.astype(float)[rc.mask] - img.astype(float)[rc.mask]
+    assert 2.0 < d.std() < 4.0
+
+
+def test_gain_scales_the_image():
+    rc = RayCaster(load_world("street.json"), UnifiedCamera())
+    a = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=0)).astype(float)
+    b = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=0, gain=0.5)).astype(float)
+    sel = rc.mask & (a > 20) & (a < 200)
+    assert abs(np.median(b[sel] / a[sel]) - 0.5) < 0.02
+
+
+def test_blooming_saturates_whole_columns_at_the_sun():
+    sc = load_scenario("blooming")
+    sim = Simulation(sc)
+    img = sim.render()
+    cam = sc.camera
+    u, _ = cam.project(sim.pose().to_body(sim.pose().position_m + sc.world.sun_direction))
+    col = int(round(u))
+    assert (img[:, col] == 255).all()  # the whole column, as a CCD smears
+    assert (img[:, col + 20] == 255).mean() < 0.2
+
+
+def test_poster_direction_matches_the_rendered_image():
+    sim = Simulation(load_scenario("street"))
+    poster = sim.world.surface("poster-astronaut")
+    az, el, rng = sim.direction_of(poster.corners().mean(axis=0))
+    assert abs(az) < 1e-9 and 14.5 < rng < 15.5 and sim.visible(poster.corners().mean(axis=0))
+    hidden = np.array([30.0, 0.0, 1.0])  # inside the hall: hidden by its wall
+    assert not sim.visible(hidden)
+
+
+def test_kinematics_limits_and_accel():
+    p = SkidSteerParams()
+    s = SkidSteerState()
+    for _ in range(100):
+        s = step_skid_steer(s, VelocityCommand(5.0, yaw_rate_rad_s=9.0), 0.01, p)
+    assert s.forward_m_s == pytest.approx(p.max_forward_m_s)
+    assert s.yaw_rate_rad_s == pytest.approx(p.max_yaw_rate_rad_s)
+    s2 = step_skid_steer(SkidSteerState(), VelocityCommand(0.8), 0.1, p)
+    assert s2.forward_m_s == pytest.approx(p.max_accel_m_s2 * 0.1)
+
+
+def test_terrain_pitches_and_rolls():
+    sc = load_scenario("rough_terrain")
+    p = SkidSteerParams()
+    log = [f for f in sc.world.terrain if f.kind == "log"][0]
+    x = float(log.p0[0]) - p.wheelbase_m / 2  # front wheels on the log
+    pose = body_pose_on_terrain(SkidSteerState(x, 0.0, 0.0), sc.world.ground_height, p)
+    assert pose.pitch_rad < -0.05  # nose up is negative pitch (REP-103)
+    curb = load_scenario("curb_drop")
+    c = curb.world.terrain[0]
+    # crossing the curb line at an angle: one side drops first, so the vehicle rolls
+    st = SkidSteerState(float(c.p0[0]) + 0.05, 0.0, math.radians(40))
+    pose = body_pose_on_terrain(st, curb.world.ground_height, p)
+    assert abs(pose.roll_rad) > 0.02 and pose.z_m < p.camera_height_m
+
+
+def test_sim_vehicle_stops_itself_on_stale_commands():
+    with open_vehicle("sim://skid-steer?command_timeout_s=0.5") as v:
+        v.send(VelocityCommand(0.8))
+        for _ in range(10):
+            v.camera.read()
+        assert v.telemetry().forward_m_s > 0.3
+        for _ in range(30):  # 2 s at 15 Hz without a fresh command
+            v.camera.read()
+        assert v.telemetry().forward_m_s == 0.0
+        assert v.sim.timeouts >= 1
+
+
+def test_commands_are_clamped_and_close_is_idempotent():
+    v = open_vehicle("sim://skid-steer")
+    sent = v.send(VelocityCommand(3.0, yaw_rate_rad_s=-7.0))
+    assert sent.forward_m_s == 0.8 and sent.yaw_rate_rad_s == -2.0
+    v.close()
+    v.close()
+    assert v.sim.last_command.is_zero
+    with pytest.raises(ValueError):
+        VelocityCommand(float("nan"))
+
+
+@pytest.mark.parametrize("url", ["bogus://x", "no-scheme", "sim://hovercraft", "sim://skid-steer?colour=red"])
+def test_bad_vehicle_urls(url):
+    with pytest.raises((VehicleNotAvailableError, ConfigError)):
+        open_vehicle(url)
+
+
+def test_bad_world_and_scenario_files(tmp_path):
+    with pytest.raises(WorldError, match="not found"):
+        load_scenario("no-such-scenario")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(WorldError, match="not valid JSON"):
+        load_scenario(tmp_path / "bad.json")
+    with pytest.raises(WorldError, match="size"):
+        world_from_dict({"boxes": [{"center": [0, 0], "size": [1, -1, 1]}]})
+    with pytest.raises(WorldError, match="texture"):
+        world_from_dict({"boxes": [{"center": [0, 0], "size": [1, 1, 1], "texture": "nope.png"}]})
+    with pytest.raises(WorldError, match="'on'"):
+        world_from_dict({"posters": [{"on": "ghost", "texture": "poster_text.png"}]})
