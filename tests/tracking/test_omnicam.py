@@ -26,9 +26,11 @@ from tracking.omnicam import (
     view_transfer_homography,
 )
 
-SPEC = Path(__file__).resolve().parents[3] / "shared" / "specs" / "omni-sequence-vectors.json"
+# the spec's own copy beside the project when it is there, else the copy the tests ship
+REPO = Path(__file__).resolve().parents[2]
+SPEC = REPO.parent / "shared" / "specs" / "omni-sequence-vectors.json"
 if not SPEC.exists():
-    SPEC = Path(__file__).resolve().parents[2] / ".." / "shared" / "specs" / "omni-sequence-vectors.json"
+    SPEC = REPO / "tests" / "data" / "omni-sequence-vectors.json"
 VECTORS = json.loads(SPEC.read_text())
 
 
