@@ -14,10 +14,16 @@ DEFAULT_VEHICLE = "sim://skid-steer"
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="omniteleop", description=__doc__)
-    p.add_argument("--vehicle", default=DEFAULT_VEHICLE,
-                   help="vehicle URL (default %(default)s), e.g. sim://skid-steer?scenario=street")
-    p.add_argument("--camera", default=None,
-                   help="camera source: a sequence folder (default: the vehicle's own camera)")
+    p.add_argument(
+        "--vehicle",
+        default=DEFAULT_VEHICLE,
+        help="vehicle URL (default %(default)s), e.g. sim://skid-steer?scenario=street",
+    )
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="camera source: a sequence folder (default: the vehicle's own camera)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
     p.add_argument("--speed-limit", type=float, default=0.5, help="m/s (default %(default)s)")

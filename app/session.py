@@ -43,9 +43,15 @@ class Snapshot:
 
 
 class Session:
-    def __init__(self, vehicle: Vehicle, camera: CameraSource, speed_limit_m_s: float = 0.5,
-                 servo: ServoParams | None = None, tracker: TrackerParams | None = None,
-                 bank: ViewBank | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        camera: CameraSource,
+        speed_limit_m_s: float = 0.5,
+        servo: ServoParams | None = None,
+        tracker: TrackerParams | None = None,
+        bank: ViewBank | None = None,
+    ) -> None:
         self.vehicle = vehicle
         self.camera = camera
         self.inbox = Inbox()
@@ -76,8 +82,12 @@ class Session:
             raise
         for intent in self.inbox.drain():
             self._apply(intent, frame)
-        if self.tracker is not None and self.track is not None and frame.index > 0 and (
-                self.track.stamp_s < frame.stamp_s):
+        if (
+            self.tracker is not None
+            and self.track is not None
+            and frame.index > 0
+            and (self.track.stamp_s < frame.stamp_s)
+        ):
             self.track = self.tracker.update(frame.image, frame.stamp_s)
             if self.track.tracking:
                 self.last_tracked_s = frame.stamp_s
@@ -86,8 +96,14 @@ class Session:
         if self.estopped:
             self.mode_status = "E-STOP"
         elif self.driving and self.track is not None:
-            out = servo_command(self.track, telemetry, self.speed_limit_m_s, self.last_tracked_s,
-                                frame.stamp_s, self.servo_params)
+            out = servo_command(
+                self.track,
+                telemetry,
+                self.speed_limit_m_s,
+                self.last_tracked_s,
+                frame.stamp_s,
+                self.servo_params,
+            )
             cmd, self.mode_status = out.command, out.status
             if out.done:
                 self.driving = False
@@ -96,9 +112,19 @@ class Session:
         if len(self.sent) > 10000:
             del self.sent[:5000]
         self.cycles += 1
-        snap = Snapshot(frame, self.track, self.tracker.lut if self.tracker else None,
-                        self.mode_status, self.estopped, sent, telemetry, self.speed_limit_m_s,
-                        time.perf_counter() - t0, self.cycles, tuple(self._notices))
+        snap = Snapshot(
+            frame,
+            self.track,
+            self.tracker.lut if self.tracker else None,
+            self.mode_status,
+            self.estopped,
+            sent,
+            telemetry,
+            self.speed_limit_m_s,
+            time.perf_counter() - t0,
+            self.cycles,
+            tuple(self._notices),
+        )
         self._notices.clear()
         with self._snap_lock:
             self._snapshot = snap

@@ -63,8 +63,9 @@ class Layout:
         total_h = pano_h * u + gap + view_h * u * 1.5
         top = -total_h / 2
         pano = ImagePlane("panorama", pano_w, pano_h, (0.0, top + pano_h * u / 2), u)
-        view = ImagePlane("view", view_w, view_h,
-                          (0.0, top + pano_h * u + gap + view_h * u * 0.75), u * 1.5)
+        view = ImagePlane(
+            "view", view_w, view_h, (0.0, top + pano_h * u + gap + view_h * u * 0.75), u * 1.5
+        )
         return cls(pano, view, total_h)
 
     def fit_distance(self, aspect: float) -> float:
@@ -77,11 +78,13 @@ class Layout:
 def screen_ray(wxyz, position, fov_rad: float, aspect: float, u: float, v: float):
     """World ray (origin, direction) through screen point (u, v) in 0..1 (OpenCV style)."""
     w, x, y, z = wxyz
-    R = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     t = math.tan(fov_rad / 2)
     d = R @ np.array([(2 * u - 1) * t * aspect, (2 * v - 1) * t, 1.0])
     return np.asarray(position, dtype=np.float64), d / np.linalg.norm(d)
@@ -101,14 +104,24 @@ def plane_point(origin: np.ndarray, direction: np.ndarray) -> tuple[float, float
 class OperatorUI:
     """Serves the page and draws the session's snapshots at its own rate."""
 
-    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080,
-                 panorama_width: int = 1024, rate_hz: float = 10.0) -> None:
+    def __init__(
+        self,
+        session: Session,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        panorama_width: int = 1024,
+        rate_hz: float = 10.0,
+    ) -> None:
         self.session = session
         self.panorama = Panorama(session.camera.model, panorama_width)
         self.default_lut = ViewLUT.build(session.camera.model, VirtualView(0.0, 0.0))
         self.rate_hz = rate_hz
-        self.layout = Layout.make(self.panorama.width, self.panorama.height,
-                                  self.default_lut.view.width, self.default_lut.view.height)
+        self.layout = Layout.make(
+            self.panorama.width,
+            self.panorama.height,
+            self.default_lut.view.width,
+            self.default_lut.view.height,
+        )
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.url = f"http://{host}:{self.server.get_port()}/"
         self._stop = threading.Event()
@@ -133,22 +146,42 @@ class OperatorUI:
         blank_p = np.zeros((self.panorama.height, self.panorama.width, 3), np.uint8)
         blank_v = np.zeros((L.view.height_px, L.view.width_px, 3), np.uint8)
         self.pano_handle = s.scene.add_image(
-            "/panorama", blank_p, L.panorama.width_px * L.panorama.units_per_px,
-            L.panorama.height_px * L.panorama.units_per_px, format="jpeg", jpeg_quality=80,
-            cast_shadow=False, receive_shadow=False, position=(*L.panorama.centre_xy, 0.0))
+            "/panorama",
+            blank_p,
+            L.panorama.width_px * L.panorama.units_per_px,
+            L.panorama.height_px * L.panorama.units_per_px,
+            format="jpeg",
+            jpeg_quality=80,
+            cast_shadow=False,
+            receive_shadow=False,
+            position=(*L.panorama.centre_xy, 0.0),
+        )
         self.view_handle = s.scene.add_image(
-            "/view", blank_v, L.view.width_px * L.view.units_per_px,
-            L.view.height_px * L.view.units_per_px, format="jpeg", jpeg_quality=85,
-            cast_shadow=False, receive_shadow=False, position=(*L.view.centre_xy, 0.0))
+            "/view",
+            blank_v,
+            L.view.width_px * L.view.units_per_px,
+            L.view.height_px * L.view.units_per_px,
+            format="jpeg",
+            jpeg_quality=85,
+            cast_shadow=False,
+            receive_shadow=False,
+            position=(*L.view.centre_xy, 0.0),
+        )
         self.status = s.gui.add_markdown("starting…")
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
         self.cancel = s.gui.add_button("Cancel target")
         cap = self.session.vehicle.capabilities.max_forward_m_s
-        self.speed = s.gui.add_slider("Speed limit (m/s)", min=0.0, max=cap, step=0.05,
-                                      initial_value=self.session.speed_limit_m_s)
+        self.speed = s.gui.add_slider(
+            "Speed limit (m/s)",
+            min=0.0,
+            max=cap,
+            step=0.05,
+            initial_value=self.session.speed_limit_m_s,
+        )
         self.help = s.gui.add_markdown(
-            "Drag a box around a target on the panorama or the view to drive to it.")
+            "Drag a box around a target on the panorama or the view to drive to it."
+        )
         self.estop.on_click(lambda _: self.session.inbox.put(EStop("button")))
         self.resume.on_click(lambda _: self.session.inbox.put(Resume()))
         self.cancel.on_click(lambda _: self.session.inbox.put(Cancel()))
@@ -159,8 +192,10 @@ class OperatorUI:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         def snap_back(cam) -> None:  # the page is a 2D console: keep the camera still
             home = np.array([0.0, 0.0, -self.layout.fit_distance(cam.aspect)])
-            if np.linalg.norm(np.asarray(cam.position) - home) > 1e-4 or abs(
-                    cam.fov - CAMERA_FOV_RAD) > 1e-6:
+            if (
+                np.linalg.norm(np.asarray(cam.position) - home) > 1e-4
+                or abs(cam.fov - CAMERA_FOV_RAD) > 1e-6
+            ):
                 with client.atomic():
                     cam.fov = CAMERA_FOV_RAD
                     cam.position, cam.look_at, cam.up_direction = home, (0, 0, 0), (0, -1, 0)
@@ -171,8 +206,12 @@ class OperatorUI:
     def _on_rect(self, event) -> None:
         cam = event.client.camera
         pts = []
-        for u, v in (event.screen_min, (event.screen_max[0], event.screen_min[1]),
-                     event.screen_max, (event.screen_min[0], event.screen_max[1])):
+        for u, v in (
+            event.screen_min,
+            (event.screen_max[0], event.screen_min[1]),
+            event.screen_max,
+            (event.screen_min[0], event.screen_max[1]),
+        ):
             o, d = screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v)
             p = plane_point(o, d)
             if p is None:
@@ -241,11 +280,14 @@ class OperatorUI:
         lines = [
             f"**{snap.mode_status}** · tracker: {track.status if track else '—'}",
             f"speed {t.forward_m_s if t else 0:.2f} m/s (cmd {snap.command.forward_m_s:.2f},"
-            f" limit {snap.speed_limit_m_s:.2f}) · yaw rate cmd {snap.command.yaw_rate_rad_s:.2f} rad/s",
+            f" limit {snap.speed_limit_m_s:.2f}) · yaw rate cmd"
+            f" {snap.command.yaw_rate_rad_s:.2f} rad/s",
         ]
         if track is not None:
-            lines.append(f"residual {track.residual:.2f} · correlation {track.correlation:.2f} ·"
-                         f" tracker {track.time_s * 1000:.1f} ms")
+            lines.append(
+                f"residual {track.residual:.2f} · correlation {track.correlation:.2f} ·"
+                f" tracker {track.time_s * 1000:.1f} ms"
+            )
         self.status.content = "  \n".join(lines)
         for n in self.session.notices_since(self._notices_seen):
             self._tell(n)

@@ -13,7 +13,18 @@ from drivers.errors import (
 from drivers.registry import open_vehicle
 
 __all__ = [
-    "STOP", "Capabilities", "Telemetry", "Vehicle", "VelocityCommand", "CameraSource",
-    "Frame", "CommandRejectedError", "ConfigError", "VehicleConnectionError",
-    "VehicleError", "VehicleNotAvailableError", "VehicleTimeoutError", "open_vehicle",
+    "STOP",
+    "Capabilities",
+    "Telemetry",
+    "Vehicle",
+    "VelocityCommand",
+    "CameraSource",
+    "Frame",
+    "CommandRejectedError",
+    "ConfigError",
+    "VehicleConnectionError",
+    "VehicleError",
+    "VehicleNotAvailableError",
+    "VehicleTimeoutError",
+    "open_vehicle",
 ]

@@ -30,8 +30,9 @@ class VelocityCommand:
 
     @property
     def is_zero(self) -> bool:
-        return not (self.forward_m_s or self.lateral_m_s or self.vertical_m_s
-                    or self.yaw_rate_rad_s)
+        return not (
+            self.forward_m_s or self.lateral_m_s or self.vertical_m_s or self.yaw_rate_rad_s
+        )
 
 
 STOP = VelocityCommand()
@@ -53,10 +54,12 @@ class Capabilities:
         def c(v: float, m: float) -> float:
             return max(-m, min(m, v))
 
-        return VelocityCommand(c(cmd.forward_m_s, self.max_forward_m_s),
-                               c(cmd.lateral_m_s, self.max_lateral_m_s),
-                               c(cmd.vertical_m_s, self.max_vertical_m_s),
-                               c(cmd.yaw_rate_rad_s, self.max_yaw_rate_rad_s))
+        return VelocityCommand(
+            c(cmd.forward_m_s, self.max_forward_m_s),
+            c(cmd.lateral_m_s, self.max_lateral_m_s),
+            c(cmd.vertical_m_s, self.max_vertical_m_s),
+            c(cmd.yaw_rate_rad_s, self.max_yaw_rate_rad_s),
+        )
 
 
 @dataclass(frozen=True)

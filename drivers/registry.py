@@ -1,7 +1,7 @@
 """Vehicle URLs -> drivers, imported lazily; third parties add schemes by entry point.
 
-    sim://skid-steer?scenario=street
-    <scheme>://<rest>?key=value   (entry-point group "omniteleop.vehicles": scheme = "pkg.mod:func")
+sim://skid-steer?scenario=street
+<scheme>://<rest>?key=value   (entry-point group "omniteleop.vehicles": scheme = "pkg.mod:func")
 """
 
 from __future__ import annotations
@@ -41,13 +41,16 @@ def open_vehicle(url: str, **options) -> Vehicle:
     target = table.get(parts.scheme)
     if target is None:
         raise VehicleNotAvailableError(
-            f"unknown vehicle scheme {parts.scheme!r} in {url!r} (known: {', '.join(sorted(table))})")
+            f"unknown vehicle scheme {parts.scheme!r} in {url!r} "
+            f"(known: {', '.join(sorted(table))})"
+        )
     module_name, _, func_name = target.partition(":")
     try:
         func = getattr(importlib.import_module(module_name), func_name)
     except ImportError as exc:
         raise VehicleNotAvailableError(
-            f"driver for {parts.scheme}:// cannot be loaded: {exc} (is its library installed?)") from exc
+            f"driver for {parts.scheme}:// cannot be loaded: {exc} (is its library installed?)"
+        ) from exc
     query = dict(parse_qsl(parts.query, keep_blank_values=True))
     query.update(options)
     where = (parts.netloc + parts.path).strip("/")

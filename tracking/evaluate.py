@@ -24,8 +24,9 @@ from tracking.template import TRACKING, TemplateTracker, TrackerParams
 
 def run_tracker(seq: Sequence, params: TrackerParams | None = None, progress: bool = False):
     """Rows of RESULTS.csv (dicts), one per frame from the init frame on."""
-    bank = ViewBank(seq.camera, width=seq.init.view.width, height=seq.init.view.height,
-                    f=seq.init.view.f)
+    bank = ViewBank(
+        seq.camera, width=seq.init.view.width, height=seq.init.view.height, f=seq.init.view.f
+    )
     tracker = TemplateTracker(seq.camera, params or TrackerParams(), bank)
     rows = []
     n = len(seq.frame_paths)
@@ -40,9 +41,12 @@ def run_tracker(seq: Sequence, params: TrackerParams | None = None, progress: bo
         row = {"frame": i, "status": st.status, "time_ms": f"{st.time_s * 1000:.3f}"}
         keys = RESULT_COLUMNS[2:12]
         if st.status == TRACKING:
-            vals = [math.degrees(st.azimuth_rad), math.degrees(st.elevation_rad),
-                    *np.degrees(st.corners_rad).reshape(-1)]
-            row.update({k: f"{v:.6f}" for k, v in zip(keys, vals)})
+            vals = [
+                math.degrees(st.azimuth_rad),
+                math.degrees(st.elevation_rad),
+                *np.degrees(st.corners_rad).reshape(-1),
+            ]
+            row.update({k: f"{v:.6f}" for k, v in zip(keys, vals, strict=True)})
         else:
             row.update({k: "" for k in keys})
         rows.append(row)
@@ -78,8 +82,9 @@ def score_rows(seq: Sequence, rows: list[dict]) -> Scores:
     true_c = gt.centre_deg[frames]
     rays = direction_to_ray(np.radians(true_c[:, 0]), np.radians(true_c[:, 1]))
     visible = gt.visible[frames] & np.asarray(seq.camera.imaged(rays))
-    return score(tracking, centre, corners, tms, visible, true_c, gt.corners_deg[frames],
-                 gt.time_s[frames])
+    return score(
+        tracking, centre, corners, tms, visible, true_c, gt.corners_deg[frames], gt.time_s[frames]
+    )
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
@@ -98,14 +103,35 @@ def _fmt(v) -> str:
 
 
 def summary_table(results: list[tuple[str, Scores]]) -> str:
-    head = ["sequence", "frames", "visible", "success@1.5", "AUC 0-5", "centre err (deg)",
-            "corner err (deg)", "false lock", "recovery (s)", "ms median", "ms p95"]
+    head = [
+        "sequence",
+        "frames",
+        "visible",
+        "success@1.5",
+        "AUC 0-5",
+        "centre err (deg)",
+        "corner err (deg)",
+        "false lock",
+        "recovery (s)",
+        "ms median",
+        "ms p95",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, s in results:
         rec = ", ".join("never" if r is None else f"{r:.2f}" for r in s.recovery_s) or "—"
-        cells = [name, s.frames, s.visible_frames, s.success_at_1_5, s.success_auc,
-                 s.centre_error_mean_deg, s.corner_error_mean_deg, s.false_lock, rec,
-                 s.time_ms_median, s.time_ms_p95]
+        cells = [
+            name,
+            s.frames,
+            s.visible_frames,
+            s.success_at_1_5,
+            s.success_auc,
+            s.centre_error_mean_deg,
+            s.corner_error_mean_deg,
+            s.false_lock,
+            rec,
+            s.time_ms_median,
+            s.time_ms_p95,
+        ]
         lines.append("| " + " | ".join(_fmt(c) for c in cells) + " |")
     return "\n".join(lines)
 

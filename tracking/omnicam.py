@@ -222,8 +222,15 @@ class PinholeCamera:
         )
 
     def to_dict(self) -> dict:
-        return {"model": "pinhole", "fx": self.fx, "fy": self.fy, "cx": self.cx,
-                "cy": self.cy, "width": self.width, "height": self.height}
+        return {
+            "model": "pinhole",
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+        }
 
 
 Camera = UnifiedCamera | PinholeCamera
@@ -288,16 +295,22 @@ class VirtualView:
     @property
     def K(self) -> np.ndarray:
         return np.array(
-            [[self.f, 0.0, (self.width - 1) / 2.0], [0.0, self.f, (self.height - 1) / 2.0],
-             [0.0, 0.0, 1.0]]
+            [
+                [self.f, 0.0, (self.width - 1) / 2.0],
+                [0.0, self.f, (self.height - 1) / 2.0],
+                [0.0, 0.0, 1.0],
+            ]
         )
 
     def pixel_to_ray(self, pixels: Any) -> np.ndarray:
         """Unit rays (..., 3), vehicle frame, of view pixels (..., 2)."""
         p = _check_pixels(pixels)
         cam = np.stack(
-            [p[..., 0] - (self.width - 1) / 2.0, p[..., 1] - (self.height - 1) / 2.0,
-             np.full(p.shape[:-1], self.f)],
+            [
+                p[..., 0] - (self.width - 1) / 2.0,
+                p[..., 1] - (self.height - 1) / 2.0,
+                np.full(p.shape[:-1], self.f),
+            ],
             axis=-1,
         )
         return _normalise(cam @ self.rotation)
@@ -307,8 +320,10 @@ class VirtualView:
         cam = _check_rays(rays) @ self.rotation.T
         z = np.where(cam[..., 2] > 1e-12, cam[..., 2], np.nan)
         return np.stack(
-            [self.f * cam[..., 0] / z + (self.width - 1) / 2.0,
-             self.f * cam[..., 1] / z + (self.height - 1) / 2.0],
+            [
+                self.f * cam[..., 0] / z + (self.width - 1) / 2.0,
+                self.f * cam[..., 1] / z + (self.height - 1) / 2.0,
+            ],
             axis=-1,
         )
 
@@ -334,9 +349,13 @@ class VirtualView:
         )
 
     def to_dict(self) -> dict:
-        return {"azimuth_deg": math.degrees(self.azimuth_rad),
-                "altitude_deg": math.degrees(self.altitude_rad),
-                "width": self.width, "height": self.height, "f": self.f}
+        return {
+            "azimuth_deg": math.degrees(self.azimuth_rad),
+            "altitude_deg": math.degrees(self.altitude_rad),
+            "width": self.width,
+            "height": self.height,
+            "f": self.f,
+        }
 
 
 def view_transfer_homography(view_from: VirtualView, view_to: VirtualView) -> np.ndarray:
@@ -366,22 +385,40 @@ class ViewLUT:
         uv = camera.project(rays)
         uv[~camera.imaged(rays)] = -1e4  # outside the mirror: black (remap border)
         uv = np.nan_to_num(uv, nan=-1e4)
-        return cls(view, camera, np.ascontiguousarray(uv[..., 0], dtype=np.float32),
-                   np.ascontiguousarray(uv[..., 1], dtype=np.float32))
+        return cls(
+            view,
+            camera,
+            np.ascontiguousarray(uv[..., 0], dtype=np.float32),
+            np.ascontiguousarray(uv[..., 1], dtype=np.float32),
+        )
 
     def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The whole view remapped from a camera image (bilinear)."""
-        return cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR, dst=out,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.remap(
+            image,
+            self.map_x,
+            self.map_y,
+            cv2.INTER_LINEAR,
+            dst=out,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
 
-    def render_roi(self, image: np.ndarray, x0: int, y0: int, w: int, h: int,
-                   out: np.ndarray | None = None) -> np.ndarray:
+    def render_roi(
+        self, image: np.ndarray, x0: int, y0: int, w: int, h: int, out: np.ndarray | None = None
+    ) -> np.ndarray:
         """Only the sub-window [x0, x0+w) x [y0, y0+h) of the view (clipped to it)."""
         x0, y0 = max(0, x0), max(0, y0)
         x1, y1 = min(self.view.width, x0 + w), min(self.view.height, y0 + h)
-        return cv2.remap(image, self.map_x[y0:y1, x0:x1], self.map_y[y0:y1, x0:x1],
-                         cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=0)
+        return cv2.remap(
+            image,
+            self.map_x[y0:y1, x0:x1],
+            self.map_y[y0:y1, x0:x1],
+            cv2.INTER_LINEAR,
+            dst=out,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
 
     @property
     def nbytes(self) -> int:
@@ -395,9 +432,15 @@ BANK_ALTITUDES_DEG = (-25.0, 0.0, 20.0)
 class ViewBank:
     """Precomputed views: 16 azimuths x 3 altitudes (the paper's choice), built once."""
 
-    def __init__(self, camera: Camera, azimuths: int = BANK_AZIMUTHS,
-                 altitudes_deg: tuple[float, ...] = BANK_ALTITUDES_DEG, width: int = 300,
-                 height: int = 200, f: float = 175.0) -> None:
+    def __init__(
+        self,
+        camera: Camera,
+        azimuths: int = BANK_AZIMUTHS,
+        altitudes_deg: tuple[float, ...] = BANK_ALTITUDES_DEG,
+        width: int = 300,
+        height: int = 200,
+        f: float = 175.0,
+    ) -> None:
         self.camera = camera
         self.luts: list[ViewLUT] = []
         for alt in altitudes_deg:
@@ -428,14 +471,24 @@ class Panorama:
     so forward is in the middle and left is left; row 0 is the top elevation.
     """
 
-    def __init__(self, camera: Camera, width: int = 1024,
-                 min_elevation_rad: float | None = None,
-                 max_elevation_rad: float | None = None) -> None:
+    def __init__(
+        self,
+        camera: Camera,
+        width: int = 1024,
+        min_elevation_rad: float | None = None,
+        max_elevation_rad: float | None = None,
+    ) -> None:
         self.camera = camera
-        self.min_el = (min_elevation_rad if min_elevation_rad is not None
-                       else getattr(camera, "min_elevation_rad", -math.pi / 4))
-        self.max_el = (max_elevation_rad if max_elevation_rad is not None
-                       else getattr(camera, "max_elevation_rad", math.pi / 4))
+        self.min_el = (
+            min_elevation_rad
+            if min_elevation_rad is not None
+            else getattr(camera, "min_elevation_rad", -math.pi / 4)
+        )
+        self.max_el = (
+            max_elevation_rad
+            if max_elevation_rad is not None
+            else getattr(camera, "max_elevation_rad", math.pi / 4)
+        )
         self.width = int(width)
         self.px_per_rad = self.width / TWO_PI
         self.height = max(2, int(round((self.max_el - self.min_el) * self.px_per_rad)))
@@ -458,9 +511,17 @@ class Panorama:
         az = wrap_angle(azimuth_rad)
         u = (math.pi - az) * self.px_per_rad - 0.5
         v = (self.max_el - np.asarray(elevation_rad, dtype=np.float64)) * self.height / (
-            self.max_el - self.min_el) - 0.5
+            self.max_el - self.min_el
+        ) - 0.5
         return np.stack(np.broadcast_arrays(u, v), axis=-1)
 
     def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        return cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR, dst=out,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.remap(
+            image,
+            self.map_x,
+            self.map_y,
+            cv2.INTER_LINEAR,
+            dst=out,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )

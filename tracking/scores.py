@@ -35,9 +35,16 @@ def _angle_deg(a_deg: np.ndarray, b_deg: np.ndarray) -> np.ndarray:
     return np.degrees(angle_between(ra, rb))
 
 
-def score(tracking: np.ndarray, centre_deg: np.ndarray, corners_deg: np.ndarray,
-          time_ms: np.ndarray, visible: np.ndarray, true_centre_deg: np.ndarray,
-          true_corners_deg: np.ndarray, time_s: np.ndarray) -> Scores:
+def score(
+    tracking: np.ndarray,
+    centre_deg: np.ndarray,
+    corners_deg: np.ndarray,
+    time_ms: np.ndarray,
+    visible: np.ndarray,
+    true_centre_deg: np.ndarray,
+    true_corners_deg: np.ndarray,
+    time_s: np.ndarray,
+) -> Scores:
     """Scores over the scored frames (init frame first).
 
     tracking: (N,) bool, status == tracking; centre_deg (N, 2) and corners_deg (N, 4, 2)
@@ -62,15 +69,21 @@ def score(tracking: np.ndarray, centre_deg: np.ndarray, corners_deg: np.ndarray,
     recovery: list[float | None] = []
     for i in range(1, n):
         if vis[i] and not vis[i - 1]:
-            hit = next((j for j in range(i, n) if tracking[j] and corner_err[j] <= SUCCESS_T_DEG), None)
+            hit = next(
+                (j for j in range(i, n) if tracking[j] and corner_err[j] <= SUCCESS_T_DEG), None
+            )
             recovery.append(None if hit is None else float(time_s[hit] - time_s[i]))
     tm = time_ms[1:] if n > 1 else time_ms
     return Scores(
-        frames=n, visible_frames=nv, success_at_1_5=success(SUCCESS_T_DEG),
+        frames=n,
+        visible_frames=nv,
+        success_at_1_5=success(SUCCESS_T_DEG),
         success_auc=float(np.mean([success(t) for t in AUC_THRESHOLDS_DEG])) if nv else math.nan,
         centre_error_mean_deg=float(np.mean(centre_err[good])) if good.any() else math.nan,
         centre_error_median_deg=float(np.median(centre_err[good])) if good.any() else math.nan,
         corner_error_mean_deg=float(np.mean(corner_err[good])) if good.any() else math.nan,
-        false_lock=false_lock, recovery_s=tuple(recovery),
+        false_lock=false_lock,
+        recovery_s=tuple(recovery),
         time_ms_median=float(np.median(tm)) if len(tm) else math.nan,
-        time_ms_p95=float(np.percentile(tm, 95)) if len(tm) else math.nan)
+        time_ms_p95=float(np.percentile(tm, 95)) if len(tm) else math.nan,
+    )

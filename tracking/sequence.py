@@ -20,11 +20,38 @@ from drivers.camera import CameraSource, Frame
 from drivers.errors import ConfigError
 from tracking.omnicam import Camera, VirtualView, camera_from_dict
 
-GT_COLUMNS = ["frame", "time_s", "visible", "azimuth_deg", "elevation_deg", "range_m",
-              "c0_az", "c0_el", "c1_az", "c1_el", "c2_az", "c2_el", "c3_az", "c3_el"]
+GT_COLUMNS = [
+    "frame",
+    "time_s",
+    "visible",
+    "azimuth_deg",
+    "elevation_deg",
+    "range_m",
+    "c0_az",
+    "c0_el",
+    "c1_az",
+    "c1_el",
+    "c2_az",
+    "c2_el",
+    "c3_az",
+    "c3_el",
+]
 POSE_COLUMNS = ["frame", "time_s", "x", "y", "z", "roll_deg", "pitch_deg", "yaw_deg"]
-RESULT_COLUMNS = ["frame", "status", "azimuth_deg", "elevation_deg", "c0_az", "c0_el", "c1_az",
-                  "c1_el", "c2_az", "c2_el", "c3_az", "c3_el", "time_ms"]
+RESULT_COLUMNS = [
+    "frame",
+    "status",
+    "azimuth_deg",
+    "elevation_deg",
+    "c0_az",
+    "c0_el",
+    "c1_az",
+    "c1_el",
+    "c2_az",
+    "c2_el",
+    "c3_az",
+    "c3_el",
+    "time_ms",
+]
 
 
 class SequenceError(ConfigError):
@@ -65,12 +92,16 @@ class Sequence:
         if img is None:
             raise SequenceError(f"{p}: not a readable image")
         if img.ndim == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+            img = cv2.cvtColor(
+                img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+            )
         if img.dtype != np.uint8:
             raise SequenceError(f"{p}: frames must be 8-bit, got {img.dtype}")
         if img.shape != (self.camera.height, self.camera.width):
-            raise SequenceError(f"{p}: size {img.shape[::-1]} differs from camera.json "
-                                f"{self.camera.width}x{self.camera.height}")
+            raise SequenceError(
+                f"{p}: size {img.shape[::-1]} differs from camera.json "
+                f"{self.camera.width}x{self.camera.height}"
+            )
         return img
 
 
@@ -97,8 +128,11 @@ def load_sequence(path: str | Path) -> Sequence:
         raise SequenceError(f"{root / 'camera.json'}: {exc}") from exc
     init_d = _json(root / "init.json")
     try:
-        init = InitSpec(int(init_d["frame"]), VirtualView.from_dict(init_d["view"]),
-                        tuple(float(v) for v in init_d["box"]))
+        init = InitSpec(
+            int(init_d["frame"]),
+            VirtualView.from_dict(init_d["view"]),
+            tuple(float(v) for v in init_d["box"]),
+        )
         if len(init.box) != 4:
             raise ValueError("box must be [x, y, w, h]")
     except (KeyError, TypeError, ValueError) as exc:
@@ -111,8 +145,9 @@ def load_sequence(path: str | Path) -> Sequence:
             raise SequenceError(f"{root / 'frames'}: expected {i:06d}.png, found {f.name}")
     truth = _read_truth(root / "groundtruth.csv")
     if not 0 <= init.frame < len(frames):
-        raise SequenceError(f"{root / 'init.json'}: frame {init.frame} is not among the "
-                            f"{len(frames)} frames")
+        raise SequenceError(
+            f"{root / 'init.json'}: frame {init.frame} is not among the {len(frames)} frames"
+        )
     return Sequence(root, camera, init, tuple(frames), truth)
 
 
@@ -133,8 +168,14 @@ def _read_truth(path: Path) -> GroundTruth:
         a = np.array([[float(r[c]) for c in GT_COLUMNS] for r in rows])
     except (TypeError, ValueError) as exc:
         raise SequenceError(f"{path}: a value is not a number ({exc})") from exc
-    return GroundTruth(a[:, 0].astype(int), a[:, 1], a[:, 2] > 0.5, a[:, 3:5], a[:, 5],
-                       a[:, 6:14].reshape(-1, 4, 2))
+    return GroundTruth(
+        a[:, 0].astype(int),
+        a[:, 1],
+        a[:, 2] > 0.5,
+        a[:, 3:5],
+        a[:, 5],
+        a[:, 6:14].reshape(-1, 4, 2),
+    )
 
 
 class SequenceWriter:
@@ -144,8 +185,11 @@ class SequenceWriter:
         self.root = Path(root)
         (self.root / "frames").mkdir(parents=True, exist_ok=True)
         (self.root / "camera.json").write_text(json.dumps(camera.to_dict(), indent=1))
-        (self.root / "init.json").write_text(json.dumps(
-            {"frame": init.frame, "view": init.view.to_dict(), "box": list(init.box)}, indent=1))
+        (self.root / "init.json").write_text(
+            json.dumps(
+                {"frame": init.frame, "view": init.view.to_dict(), "box": list(init.box)}, indent=1
+            )
+        )
         self._gt = (self.root / "groundtruth.csv").open("w", newline="")
         self._poses = (self.root / "poses.csv").open("w", newline="")
         self.gt = csv.writer(self._gt)
@@ -154,16 +198,40 @@ class SequenceWriter:
         self.poses.writerow(POSE_COLUMNS)
         self.count = 0
 
-    def add(self, image: np.ndarray, time_s: float, visible: bool, centre_deg, range_m: float,
-            corners_deg: np.ndarray, pose) -> None:
+    def add(
+        self,
+        image: np.ndarray,
+        time_s: float,
+        visible: bool,
+        centre_deg,
+        range_m: float,
+        corners_deg: np.ndarray,
+        pose,
+    ) -> None:
         cv2.imwrite(str(self.root / "frames" / f"{self.count:06d}.png"), image)
-        self.gt.writerow([self.count, f"{time_s:.6f}", int(visible), f"{centre_deg[0]:.6f}",
-                          f"{centre_deg[1]:.6f}", f"{range_m:.4f}",
-                          *(f"{v:.6f}" for v in np.asarray(corners_deg).reshape(-1))])
-        self.poses.writerow([self.count, f"{time_s:.6f}", f"{pose.x_m:.5f}", f"{pose.y_m:.5f}",
-                             f"{pose.z_m:.5f}", f"{math.degrees(pose.roll_rad):.5f}",
-                             f"{math.degrees(pose.pitch_rad):.5f}",
-                             f"{math.degrees(pose.yaw_rad):.5f}"])
+        self.gt.writerow(
+            [
+                self.count,
+                f"{time_s:.6f}",
+                int(visible),
+                f"{centre_deg[0]:.6f}",
+                f"{centre_deg[1]:.6f}",
+                f"{range_m:.4f}",
+                *(f"{v:.6f}" for v in np.asarray(corners_deg).reshape(-1)),
+            ]
+        )
+        self.poses.writerow(
+            [
+                self.count,
+                f"{time_s:.6f}",
+                f"{pose.x_m:.5f}",
+                f"{pose.y_m:.5f}",
+                f"{pose.z_m:.5f}",
+                f"{math.degrees(pose.roll_rad):.5f}",
+                f"{math.degrees(pose.pitch_rad):.5f}",
+                f"{math.degrees(pose.yaw_rad):.5f}",
+            ]
+        )
         self.count += 1
 
     def close(self) -> None:

@@ -57,13 +57,13 @@ class TrackState:
     azimuth_rad: float
     elevation_rad: float
     corners_rad: np.ndarray = field(repr=False)  # (4, 2) az, el: TL, TR, BR, BL
-    corners_view_px: np.ndarray = field(repr=False)  # (4, 2) in `view`
+    corners_view_px: np.ndarray = field(repr=False)  # (4, 2) designated box in `view`
     search_box_view_px: tuple[float, float, float, float]  # x0, y0, x1, y1
     view: VirtualView
     residual: float
     correlation: float
     template_size_px: tuple[float, float]  # width, height in view pixels
-    subtended_rad: float  # the larger angle across the designated template (re-cuts undone)
+    subtended_rad: float  # the larger angle across the designated box
     time_s: float  # this cycle's tracker time
 
     @property
@@ -80,8 +80,9 @@ def _affine3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 class TemplateTracker:
     """Tracks one template designated in a virtual view of the camera image."""
 
-    def __init__(self, camera: Camera, params: TrackerParams | None = None,
-                 bank: ViewBank | None = None) -> None:
+    def __init__(
+        self, camera: Camera, params: TrackerParams | None = None, bank: ViewBank | None = None
+    ) -> None:
         self.camera = camera
         self.params = params or TrackerParams()
         self.bank = bank
@@ -97,7 +98,9 @@ class TemplateTracker:
         if not all(math.isfinite(v) for v in (x, y, w, h)) or w < 4 or h < 4:
             raise ValueError(f"template box must be finite and at least 4x4 px, got {box_xywh}")
         if x < 0 or y < 0 or x + w > view.width - 1 or y + h > view.height - 1:
-            raise ValueError(f"template box {box_xywh} is not inside the {view.width}x{view.height} view")
+            raise ValueError(
+                f"template box {box_xywh} is not inside the {view.width}x{view.height} view"
+            )
         p = self.params
         scale = max(1.0, max(w, h) / (p.template_px - 1))
         self.n = (int(round(w / scale)) + 1, int(round(h / scale)) + 1)
@@ -105,6 +108,7 @@ class TemplateTracker:
         self.lut = lut
         self.ref_scale = scale
         self.growth = 1.0  # how much the designated template has grown in re-cuts
+        self.D = np.eye(2)  # current template coordinates -> the designated template's
         self.recuts = 0
         self.A = np.eye(2) * scale
         self.b = np.array([x + w / 2, y + h / 2])
@@ -145,6 +149,7 @@ class TemplateTracker:
         except ValueError:
             self.A = A_old  # keep the old template rather than a blank one
             return
+        self.D = np.linalg.inv(self.A) @ A_old @ self.D
         self.growth *= scale / self.ref_scale
         self.recuts += 1
 
@@ -184,8 +189,9 @@ class TemplateTracker:
             self.A, self.b = A0, b0
             status = LOST if stamp_s - self._last_good_s > p.lost_after_s else RECOVERING
         box = self._window_box()
-        self.state = self._state(status, stamp_s, residual, float(rho),
-                                 time.perf_counter() - t0, box)
+        self.state = self._state(
+            status, stamp_s, residual, float(rho), time.perf_counter() - t0, box
+        )
         return self.state
 
     def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
@@ -222,6 +228,12 @@ class TemplateTracker:
         c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         return c @ self.A.T + self.b
 
+    def designated_corners(self) -> np.ndarray:
+        """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
+        hx, hy = self.half
+        c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        return c @ (self.A @ self.D).T + self.b
+
     def _search_samples(self, scale: float) -> int:
         """The search radius in template samples (it is set in view pixels)."""
         return max(2, math.ceil(self.params.search_radius_px / max(scale, 1e-6)))
@@ -229,8 +241,12 @@ class TemplateTracker:
     def _window_box(self) -> tuple[float, float, float, float]:
         scale = math.sqrt(abs(np.linalg.det(self.A)))
         c = self._window_corners(self._search_samples(scale))
-        return (float(c[:, 0].min()), float(c[:, 1].min()), float(c[:, 0].max()),
-                float(c[:, 1].max()))
+        return (
+            float(c[:, 0].min()),
+            float(c[:, 1].min()),
+            float(c[:, 0].max()),
+            float(c[:, 1].max()),
+        )
 
     def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """The view's pixels around the warped template (+pad samples), as float32."""
@@ -250,8 +266,13 @@ class TemplateTracker:
         off = np.array([(nx - 1) / 2.0, (ny - 1) / 2.0])
         t = self.b - origin - self.A @ off
         M = np.hstack([self.A, t[:, None]])
-        return cv2.warpAffine(roi, M, (nx, ny), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_REPLICATE)
+        return cv2.warpAffine(
+            roi,
+            M,
+            (nx, ny),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
 
     # ---------------------------------------------------------- view transfer
     def _maybe_transfer(self) -> None:
@@ -265,10 +286,12 @@ class TemplateTracker:
             new = self.bank.nearest(ray)
         else:
             az, el = ray_to_direction(ray)
-            new = ViewLUT.build(self.camera, VirtualView(float(az), float(el), view.width,
-                                                         view.height, view.f))
+            new = ViewLUT.build(
+                self.camera, VirtualView(float(az), float(el), view.width, view.height, view.f)
+            )
         if new.view == view or _clearance(self._window_box(), view) >= _clearance(
-                self._window_box_in(new.view), new.view):
+            self._window_box_in(new.view), new.view
+        ):
             return  # only move when the new view holds the window better (no ping-pong)
         self.transfer_to(new)
 
@@ -276,8 +299,12 @@ class TemplateTracker:
         H = view_transfer_homography(self.lut.view, view)
         scale = math.sqrt(abs(np.linalg.det(self.A)))
         c = apply_homography(H, self._window_corners(self._search_samples(scale)))
-        return (float(c[:, 0].min()), float(c[:, 1].min()), float(c[:, 0].max()),
-                float(c[:, 1].max()))
+        return (
+            float(c[:, 0].min()),
+            float(c[:, 1].min()),
+            float(c[:, 0].max()),
+            float(c[:, 1].max()),
+        )
 
     def transfer_to(self, lut: ViewLUT) -> None:
         """Move the track into another view: W' = H o W, linearised at the template centre."""
@@ -291,21 +318,36 @@ class TemplateTracker:
         self.transfers += 1
 
     # ----------------------------------------------------------------- state
-    def _state(self, status: str, stamp_s: float, residual: float, rho: float,
-               dt: float, box) -> TrackState:
+    def _state(
+        self, status: str, stamp_s: float, residual: float, rho: float, dt: float, box
+    ) -> TrackState:
         view = self.lut.view
-        corners = self._window_corners(0.0)
+        corners = self.designated_corners()
         rays = view.pixel_to_ray(corners)
         caz, cel = ray_to_direction(rays)
         centre = view.pixel_to_ray(self.b)
         az, el = ray_to_direction(centre)
         mids = view.pixel_to_ray((corners + np.roll(corners, -1, axis=0)) / 2)  # T, R, B, L
         across = max(float(angle_between(mids[1], mids[3])), float(angle_between(mids[0], mids[2])))
-        across = 2.0 * math.atan(self.growth * math.tan(across / 2.0))  # the designated template
-        size = (float(np.linalg.norm(corners[1] - corners[0])),
-                float(np.linalg.norm(corners[3] - corners[0])))
-        return TrackState(status, stamp_s, float(az), float(el), np.stack([caz, cel], axis=-1),
-                          corners, box, view, residual, rho, size, across, dt)
+        size = (
+            float(np.linalg.norm(corners[1] - corners[0])),
+            float(np.linalg.norm(corners[3] - corners[0])),
+        )
+        return TrackState(
+            status,
+            stamp_s,
+            float(az),
+            float(el),
+            np.stack([caz, cel], axis=-1),
+            corners,
+            box,
+            view,
+            residual,
+            rho,
+            size,
+            across,
+            dt,
+        )
 
 
 def _clearance(box, view: VirtualView) -> float:

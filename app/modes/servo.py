@@ -33,9 +33,14 @@ class ServoOutput:
     done: bool
 
 
-def servo_command(track: TrackState, telemetry: Telemetry | None, speed_limit_m_s: float,
-                  last_tracked_s: float, now_s: float,
-                  params: ServoParams = ServoParams()) -> ServoOutput:
+def servo_command(
+    track: TrackState,
+    telemetry: Telemetry | None,
+    speed_limit_m_s: float,
+    last_tracked_s: float,
+    now_s: float,
+    params: ServoParams = ServoParams(),
+) -> ServoOutput:
     """One servo step. Angles in radians; azimuth error is the target's azimuth itself."""
     if not track.tracking:
         if now_s - last_tracked_s > params.lost_stop_s or track.status == "lost":
@@ -43,11 +48,17 @@ def servo_command(track: TrackState, telemetry: Telemetry | None, speed_limit_m_
         # recovering: hold still in yaw and creep at most, the tracker is searching
         return ServoOutput(STOP, "searching", False)
     rng = telemetry.range_ahead_m if telemetry is not None else None
-    if rng is not None and abs(track.azimuth_rad) < math.radians(10) and rng < params.arrive_range_m:
+    if (
+        rng is not None
+        and abs(track.azimuth_rad) < math.radians(10)
+        and rng < params.arrive_range_m
+    ):
         return ServoOutput(STOP, "arrived", True)
     if rng is None and track.subtended_rad >= params.arrive_subtended_rad:
         return ServoOutput(STOP, "arrived", True)
     err = track.azimuth_rad
-    yaw = max(-params.max_yaw_rate_rad_s, min(params.max_yaw_rate_rad_s, params.yaw_gain_per_s * err))
+    yaw = max(
+        -params.max_yaw_rate_rad_s, min(params.max_yaw_rate_rad_s, params.yaw_gain_per_s * err)
+    )
     fwd = speed_limit_m_s * max(0.0, 1.0 - abs(err) / params.slow_down_error_rad)
     return ServoOutput(VelocityCommand(forward_m_s=fwd, yaw_rate_rad_s=yaw), "driving", False)

@@ -37,18 +37,22 @@ def _approach(value: float, target: float, max_step: float) -> float:
     return value + max(-max_step, min(max_step, target - value))
 
 
-def step_skid_steer(state: SkidSteerState, cmd: VelocityCommand, dt_s: float,
-                    p: SkidSteerParams) -> SkidSteerState:
+def step_skid_steer(
+    state: SkidSteerState, cmd: VelocityCommand, dt_s: float, p: SkidSteerParams
+) -> SkidSteerState:
     """Advance the planar state by dt_s under a command (clamped, rate-limited)."""
     v_goal = max(-p.max_forward_m_s, min(p.max_forward_m_s, cmd.forward_m_s))
     w_goal = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, cmd.yaw_rate_rad_s))
     v = _approach(state.forward_m_s, v_goal, p.max_accel_m_s2 * dt_s)
     w = _approach(state.yaw_rate_rad_s, w_goal, p.max_yaw_accel_rad_s2 * dt_s)
     yaw_mid = state.yaw_rad + 0.5 * w * dt_s
-    return SkidSteerState(state.x_m + v * math.cos(yaw_mid) * dt_s,
-                          state.y_m + v * math.sin(yaw_mid) * dt_s,
-                          math.atan2(math.sin(state.yaw_rad + w * dt_s),
-                                     math.cos(state.yaw_rad + w * dt_s)), v, w)
+    return SkidSteerState(
+        state.x_m + v * math.cos(yaw_mid) * dt_s,
+        state.y_m + v * math.sin(yaw_mid) * dt_s,
+        math.atan2(math.sin(state.yaw_rad + w * dt_s), math.cos(state.yaw_rad + w * dt_s)),
+        v,
+        w,
+    )
 
 
 def body_pose_on_terrain(state: SkidSteerState, height_fn, p: SkidSteerParams) -> Pose:
@@ -61,8 +65,14 @@ def body_pose_on_terrain(state: SkidSteerState, height_fn, p: SkidSteerParams) -
     fwd, left = np.array([c, s]), np.array([-s, c])
     ctr = np.array([state.x_m, state.y_m])
     hl, ht = p.wheelbase_m / 2, p.track_m / 2
-    wheels = np.array([ctr + hl * fwd + ht * left, ctr + hl * fwd - ht * left,
-                       ctr - hl * fwd + ht * left, ctr - hl * fwd - ht * left])
+    wheels = np.array(
+        [
+            ctr + hl * fwd + ht * left,
+            ctr + hl * fwd - ht * left,
+            ctr - hl * fwd + ht * left,
+            ctr - hl * fwd - ht * left,
+        ]
+    )
     z = height_fn(wheels)  # front-left, front-right, rear-left, rear-right
     pitch = math.atan2((z[2] + z[3]) / 2 - (z[0] + z[1]) / 2, p.wheelbase_m)
     roll = math.atan2((z[0] + z[2]) / 2 - (z[1] + z[3]) / 2, p.track_m)

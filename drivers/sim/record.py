@@ -8,7 +8,6 @@ target's own plane at the init frame, then followed geometrically every frame.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -34,7 +33,9 @@ def init_for_target(sim: Simulation, target: Surface) -> tuple[InitSpec, np.ndar
     box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
     if not (x0 >= 0 and y0 >= 0 and x1 <= view.width - 1 and y1 <= view.height - 1):
         raise ConfigError(f"target {target.name} does not fit one view at the start")
-    pts_px = np.array([[x0 + (x1 - x0) / 2, y0 + (y1 - y0) / 2], [x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    pts_px = np.array(
+        [[x0 + (x1 - x0) / 2, y0 + (y1 - y0) / 2], [x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+    )
     rays_w = view.pixel_to_ray(pts_px) @ pose.rotation.T
     n = target.normal
     t = ((target.origin_m - pose.position_m) @ n) / (rays_w @ n)
@@ -42,8 +43,9 @@ def init_for_target(sim: Simulation, target: Surface) -> tuple[InitSpec, np.ndar
     return InitSpec(0, view, box), points
 
 
-def record(scenario_name: str, outdir: str | Path, duration_s: float | None = None,
-           progress: bool = True) -> Path:
+def record(
+    scenario_name: str, outdir: str | Path, duration_s: float | None = None, progress: bool = True
+) -> Path:
     scenario = load_scenario(scenario_name)
     if not scenario.target:
         raise ConfigError(f"scenario {scenario.name} names no target")
@@ -61,8 +63,15 @@ def record(scenario_name: str, outdir: str | Path, duration_s: float | None = No
                 sim.step()
             az, el, rng = sim.direction_of(points)
             deg = np.degrees(np.stack([az, el], axis=-1))
-            writer.add(sim.render(), sim.t_s, sim.visible(points[0]), deg[0], float(rng[0]),
-                       deg[1:], sim.pose())
+            writer.add(
+                sim.render(),
+                sim.t_s,
+                sim.visible(points[0]),
+                deg[0],
+                float(rng[0]),
+                deg[1:],
+                sim.pose(),
+            )
             if progress:
                 print(f"\rrecording {scenario.name}: {i + 1}/{n}", end="", file=sys.stderr)
     finally:

@@ -47,8 +47,9 @@ class RayCaster:
         cv2.setRNGSeed(seed)
 
     # ------------------------------------------------------------------ per frame
-    def render(self, camera_pose: Pose, t_s: float = 0.0,
-               effects: ImagingEffects = ImagingEffects()) -> np.ndarray:
+    def render(
+        self, camera_pose: Pose, t_s: float = 0.0, effects: ImagingEffects = ImagingEffects()
+    ) -> np.ndarray:
         """A new image (H, W) uint8 of the world at time t_s from a camera pose (world)."""
         R_wc = camera_pose.rotation.astype(np.float32)
         C = camera_pose.position_m
@@ -75,12 +76,15 @@ class RayCaster:
             out[:, bloom[0] : bloom[1]] = 255
         return out
 
-    def _sky_and_ground(self, R_wc: np.ndarray, C: np.ndarray, depth: np.ndarray,
-                        img: np.ndarray) -> None:
+    def _sky_and_ground(
+        self, R_wc: np.ndarray, C: np.ndarray, depth: np.ndarray, img: np.ndarray
+    ) -> None:
         w = self.world
         # sky: brightness by world elevation, whole image
         rz = cv2.transform(self.rays, R_wc[2:3]).reshape(self.mask.shape)
-        sky = np.maximum(rz, np.float32(0)) * np.float32(w.sky_zenith - w.sky_horizon) + np.float32(w.sky_horizon)
+        sky = np.maximum(rz, np.float32(0)) * np.float32(w.sky_zenith - w.sky_horizon) + np.float32(
+            w.sky_horizon
+        )
         img[...] = sky.astype(np.uint8)
         x0, y0, x1, y1 = self._ground_bbox(R_wc)
         rw = cv2.transform(self.rays[y0:y1, x0:x1], R_wc)
@@ -154,8 +158,9 @@ class RayCaster:
             return None
         return x0, y0, x1, y1
 
-    def _draw_surface(self, s: Surface, R_cw: np.ndarray, C: np.ndarray,
-                      depth: np.ndarray, img: np.ndarray) -> None:
+    def _draw_surface(
+        self, s: Surface, R_cw: np.ndarray, C: np.ndarray, depth: np.ndarray, img: np.ndarray
+    ) -> None:
         n = s.normal
         d = s.origin_m - C
         if d @ n >= 0:  # seen from behind
@@ -172,8 +177,7 @@ class RayCaster:
         sm = t * uvn[..., 0] - np.float32(d @ s.u_axis)  # metres along u from the origin
         qm = t * uvn[..., 1] - np.float32(d @ s.v_axis)  # metres up v
         dsub = depth[y0:y1, x0:x1]
-        hit = (nr < 0) & (t < dsub) & (sm >= 0) & (sm <= s.width_m) & (qm >= 0) & (
-            qm <= s.height_m)
+        hit = (nr < 0) & (t < dsub) & (sm >= 0) & (sm <= s.width_m) & (qm >= 0) & (qm <= s.height_m)
         if not hit.any():
             return
         su, sv = s.texture_scale
@@ -191,8 +195,9 @@ class RayCaster:
         cv2.copyTo(vals, hit_u8, img[y0:y1, x0:x1])
         cv2.copyTo(t, hit_u8, dsub)
 
-    def _sun(self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray,
-             blooming: bool) -> tuple[int, int] | None:
+    def _sun(
+        self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray, blooming: bool
+    ) -> tuple[int, int] | None:
         """Draw the sun if it is in view; the columns it blooms, if any."""
         sun_cam = R_cw @ self.world.sun_direction
         if not bool(self.camera.imaged(sun_cam)):

@@ -65,11 +65,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a scenario by name (static/scenarios/NAME.json) or path; WorldError if bad."""
     p = Path(name_or_path)
     if not p.exists():
-        p = SCENARIO_DIR / (str(name_or_path) + ("" if str(name_or_path).endswith(".json") else ".json"))
+        p = SCENARIO_DIR / (
+            str(name_or_path) + ("" if str(name_or_path).endswith(".json") else ".json")
+        )
     try:
         data = json.loads(p.read_text())
     except FileNotFoundError as exc:
-        raise WorldError(f"scenario not found: {name_or_path} (known: {', '.join(scenario_names())})") from exc
+        raise WorldError(
+            f"scenario not found: {name_or_path} (known: {', '.join(scenario_names())})"
+        ) from exc
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise WorldError(f"scenario {p} is not valid JSON: {exc}") from exc
     if not isinstance(data, dict):
@@ -84,30 +88,43 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 base = json.loads(world_path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
                 raise WorldError(f"scenario {p}: world {world_path} unreadable: {exc}") from exc
-            world = world_from_dict(_merge(base, patch), f"{p} (world {world_path.name} + patch)",
-                                    world_path.stem)
+            world = world_from_dict(
+                _merge(base, patch), f"{p} (world {world_path.name} + patch)", world_path.stem
+            )
         else:
             world = load_world(world_path)
         camera = camera_from_dict(data["camera"]) if "camera" in data else UnifiedCamera()
         start = data.get("start", {})
         script = []
         for s in data.get("script", []):
-            script.append(ScriptStep(float(s["until_s"]), VelocityCommand(
-                float(s.get("forward_m_s", 0.0)), 0.0, 0.0,
-                math.radians(float(s.get("yaw_rate_deg_s", 0.0))))))
+            script.append(
+                ScriptStep(
+                    float(s["until_s"]),
+                    VelocityCommand(
+                        float(s.get("forward_m_s", 0.0)),
+                        0.0,
+                        0.0,
+                        math.radians(float(s.get("yaw_rate_deg_s", 0.0))),
+                    ),
+                )
+            )
         gains = np.array(data.get("lighting", []), dtype=np.float64).reshape(-1, 2)
         return Scenario(
-            name=str(data.get("name", p.stem)), world=world, camera=camera,
+            name=str(data.get("name", p.stem)),
+            world=world,
+            camera=camera,
             start_xy_m=(float(start.get("x_m", 0.0)), float(start.get("y_m", 0.0))),
             start_yaw_rad=math.radians(float(start.get("yaw_deg", 0.0))),
             rate_hz=float(data.get("rate_hz", 15.0)),
             duration_s=float(data.get("duration_s", 20.0)),
-            target=data.get("target"), script=tuple(script), gain_keys=gains,
+            target=data.get("target"),
+            script=tuple(script),
+            gain_keys=gains,
             noise_std=float(data.get("noise_std", 2.0)),
             blooming=bool(data.get("blooming", True)),
-            camera_height_m=float(data.get("camera_height_m", 0.6)))
+            camera_height_m=float(data.get("camera_height_m", 0.6)),
+        )
     except WorldError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise WorldError(f"scenario {p}: missing or bad field: {exc}") from exc
-

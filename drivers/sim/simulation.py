@@ -12,7 +12,12 @@ import threading
 import numpy as np
 
 from drivers.base import STOP, VelocityCommand
-from drivers.sim.kinematics import SkidSteerParams, SkidSteerState, body_pose_on_terrain, step_skid_steer
+from drivers.sim.kinematics import (
+    SkidSteerParams,
+    SkidSteerState,
+    body_pose_on_terrain,
+    step_skid_steer,
+)
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import Scenario
 from tracking.frames import Pose
@@ -22,8 +27,13 @@ from tracking.omnicam import ray_to_direction
 class Simulation:
     """State of one simulated run; thread-safe between the camera and the vehicle side."""
 
-    def __init__(self, scenario: Scenario, params: SkidSteerParams | None = None,
-                 command_timeout_s: float = 0.5, seed: int = 0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        params: SkidSteerParams | None = None,
+        command_timeout_s: float = 0.5,
+        seed: int = 0,
+    ) -> None:
         self.scenario = scenario
         self.world = scenario.world
         self.params = params or SkidSteerParams(camera_height_m=scenario.camera_height_m)
@@ -33,8 +43,9 @@ class Simulation:
         self._lock = threading.Lock()
         self.t_s = 0.0
         self.frame_index = 0
-        self.state = SkidSteerState(scenario.start_xy_m[0], scenario.start_xy_m[1],
-                                    scenario.start_yaw_rad)
+        self.state = SkidSteerState(
+            scenario.start_xy_m[0], scenario.start_xy_m[1], scenario.start_yaw_rad
+        )
         self._command = STOP
         self._command_stamp_s = -math.inf
         self.commands_received = 0

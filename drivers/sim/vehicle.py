@@ -42,14 +42,21 @@ class SimCamera(CameraSource):
 class SimVehicle(Vehicle):
     """A skid-steer base in the loopback world. It stops by itself on stale commands."""
 
-    def __init__(self, scenario: str = "street", realtime: bool = False,
-                 command_timeout_s: float = 0.5, seed: int = 0) -> None:
+    def __init__(
+        self,
+        scenario: str = "street",
+        realtime: bool = False,
+        command_timeout_s: float = 0.5,
+        seed: int = 0,
+    ) -> None:
         super().__init__()
-        self.sim = Simulation(load_scenario(scenario), command_timeout_s=command_timeout_s,
-                              seed=seed)
+        self.sim = Simulation(
+            load_scenario(scenario), command_timeout_s=command_timeout_s, seed=seed
+        )
         p = self.sim.params
-        self.capabilities = Capabilities("ground", p.max_forward_m_s, p.max_yaw_rate_rad_s,
-                                         command_timeout_s=command_timeout_s)
+        self.capabilities = Capabilities(
+            "ground", p.max_forward_m_s, p.max_yaw_rate_rad_s, command_timeout_s=command_timeout_s
+        )
         self.camera = SimCamera(self.sim, realtime)
         self.kind = "sim://skid-steer"
 
@@ -59,17 +66,30 @@ class SimVehicle(Vehicle):
     def telemetry(self) -> Telemetry:
         s = self.sim
         st = s.state
-        return Telemetry(stamp_s=s.t_s, pose=s.pose(), forward_m_s=st.forward_m_s,
-                         yaw_rate_rad_s=st.yaw_rate_rad_s, battery_v=25.2, link_age_s=0.0,
-                         armed=True, mode="sim")
+        return Telemetry(
+            stamp_s=s.t_s,
+            pose=s.pose(),
+            forward_m_s=st.forward_m_s,
+            yaw_rate_rad_s=st.yaw_rate_rad_s,
+            battery_v=25.2,
+            link_age_s=0.0,
+            armed=True,
+            mode="sim",
+        )
 
 
-def open_sim(kind: str, scenario: str = "street", realtime: bool | str = False,
-             command_timeout_s: float | str = 0.5, seed: int | str = 0) -> SimVehicle:
+def open_sim(
+    kind: str,
+    scenario: str = "street",
+    realtime: bool | str = False,
+    command_timeout_s: float | str = 0.5,
+    seed: int | str = 0,
+) -> SimVehicle:
     from drivers.errors import VehicleNotAvailableError
 
     if kind != "skid-steer":
         raise VehicleNotAvailableError(
-            f"sim://{kind}: unknown simulated vehicle (available: sim://skid-steer)")
+            f"sim://{kind}: unknown simulated vehicle (available: sim://skid-steer)"
+        )
     rt = realtime if isinstance(realtime, bool) else str(realtime).lower() in ("1", "true", "yes")
     return SimVehicle(scenario, rt, float(command_timeout_s), int(seed))

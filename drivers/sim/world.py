@@ -84,13 +84,27 @@ class Surface:
 
     def corners(self) -> np.ndarray:
         """(4, 3): lower-left, lower-right, upper-right, upper-left."""
-        return np.array([self.point(0, 0), self.point(self.width_m, 0),
-                         self.point(self.width_m, self.height_m), self.point(0, self.height_m)])
+        return np.array(
+            [
+                self.point(0, 0),
+                self.point(self.width_m, 0),
+                self.point(self.width_m, self.height_m),
+                self.point(0, self.height_m),
+            ]
+        )
 
     def moved(self, offset_m: np.ndarray) -> Surface:
-        return Surface(self.name, self.origin_m + offset_m, self.u_axis, self.v_axis,
-                       self.width_m, self.height_m, self.texture, self.px_per_m,
-                       self.brightness)
+        return Surface(
+            self.name,
+            self.origin_m + offset_m,
+            self.u_axis,
+            self.v_axis,
+            self.width_m,
+            self.height_m,
+            self.texture,
+            self.px_per_m,
+            self.brightness,
+        )
 
 
 def plane_hits(surface: Surface, origin_m: np.ndarray, rays: np.ndarray):
@@ -106,8 +120,14 @@ def plane_hits(surface: Surface, origin_m: np.ndarray, rays: np.ndarray):
         t = (d @ n) / nr
         s = t * (rays @ surface.u_axis) - d @ surface.u_axis
         q = t * (rays @ surface.v_axis) - d @ surface.v_axis
-        hit = (nr < 0) & (t > 0) & (s >= 0) & (s <= surface.width_m) & (q >= 0) & (
-            q <= surface.height_m)
+        hit = (
+            (nr < 0)
+            & (t > 0)
+            & (s >= 0)
+            & (s <= surface.width_m)
+            & (q >= 0)
+            & (q <= surface.height_m)
+        )
     return t, hit
 
 
@@ -145,7 +165,9 @@ class TerrainFeature:
         on = (a >= 0) & (a <= length)
         if self.kind == "washboard":
             inside = on & (n >= 0) & (n <= self.width_m)
-            return np.where(inside, self.size_m * 0.5 * (1 - np.cos(2 * math.pi * n / self.wavelength_m)), 0.0)
+            return np.where(
+                inside, self.size_m * 0.5 * (1 - np.cos(2 * math.pi * n / self.wavelength_m)), 0.0
+            )
         if self.kind == "log":
             r = self.size_m / 2
             return np.where(on & (np.abs(n) < r), np.sqrt(np.clip(r * r - n * n, 0, None)), 0.0)
@@ -230,9 +252,16 @@ def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
     return v
 
 
-def box_surfaces(name: str, center_xy: np.ndarray, size: np.ndarray, yaw_rad: float,
-                 texture: Texture, px_per_m: float | None, base_z: float = 0.0,
-                 top: bool = True) -> list[Surface]:
+def box_surfaces(
+    name: str,
+    center_xy: np.ndarray,
+    size: np.ndarray,
+    yaw_rad: float,
+    texture: Texture,
+    px_per_m: float | None,
+    base_z: float = 0.0,
+    top: bool = True,
+) -> list[Surface]:
     """The four outward walls (and optionally the top) of an upright box."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
@@ -245,8 +274,10 @@ def box_surfaces(name: str, center_xy: np.ndarray, size: np.ndarray, yaw_rad: fl
         "-x": (ctr - hx * ex + hy * ey, -ey, 2 * hy),
         "-y": (ctr - hy * ey - hx * ex, ex, 2 * hx),
     }
-    out = [Surface(f"{name}/{k}", o, u, up, w, float(size[2]), texture, px_per_m)
-           for k, (o, u, w) in faces.items()]
+    out = [
+        Surface(f"{name}/{k}", o, u, up, w, float(size[2]), texture, px_per_m)
+        for k, (o, u, w) in faces.items()
+    ]
     if top:
         o = ctr - hx * ex - hy * ey + size[2] * up
         out.append(Surface(f"{name}/top", o, ex, ey, 2 * hx, 2 * hy, texture, px_per_m))
@@ -279,9 +310,16 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         return textures[name]
 
     g = data.get("ground", {})
-    ground = Surface("ground", np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
-                     math.inf, math.inf, tex(g.get("texture", "gravel.png")),
-                     _num(g, "px_per_m", where + " ground", 128.0))
+    ground = Surface(
+        "ground",
+        np.zeros(3),
+        np.array([1.0, 0, 0]),
+        np.array([0, 1.0, 0]),
+        math.inf,
+        math.inf,
+        tex(g.get("texture", "gravel.png")),
+        _num(g, "px_per_m", where + " ground", 128.0),
+    )
     surfaces: list[Surface] = []
     moving: dict[str, MovingPath] = {}
     boxes: dict[str, tuple] = {}
@@ -294,8 +332,15 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         yaw = math.radians(_num(b, "yaw_deg", w, 0.0))
         t = tex(str(b.get("texture", "brick.png")))
         ppm = b.get("px_per_m", 128.0)
-        surfaces += box_surfaces(name, ctr, size, yaw, t, None if ppm is None else float(ppm),
-                                 top=bool(b.get("top", True)))
+        surfaces += box_surfaces(
+            name,
+            ctr,
+            size,
+            yaw,
+            t,
+            None if ppm is None else float(ppm),
+            top=bool(b.get("top", True)),
+        )
         boxes[name] = (ctr, size, yaw)
         if "path" in b:
             pts = b["path"]
@@ -320,25 +365,46 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         along = _num(p, "offset_m", w, 0.0) + wall.width_m / 2 - pw / 2
         low = _num(p, "center_height_m", w) - ph / 2
         origin = wall.point(along, low) + 0.02 * wall.normal  # proud of the wall
-        surfaces.append(Surface(str(p.get("name", f"poster{i}")), origin, wall.u_axis,
-                                wall.v_axis, pw, ph, tex(str(p["texture"])), None,
-                                _num(p, "brightness", w, 1.0)))
+        surfaces.append(
+            Surface(
+                str(p.get("name", f"poster{i}")),
+                origin,
+                wall.u_axis,
+                wall.v_axis,
+                pw,
+                ph,
+                tex(str(p["texture"])),
+                None,
+                _num(p, "brightness", w, 1.0),
+            )
+        )
     terrain = []
     for i, f in enumerate(data.get("terrain", [])):
         w = f"{where} terrain[{i}]"
         kind = f.get("kind")
         if kind not in ("washboard", "log", "curb"):
             raise WorldError(f"{w}: kind must be washboard, log or curb")
-        feat = TerrainFeature(kind, _vec(f, "p0", 2, w), _vec(f, "p1", 2, w),
-                              _num(f, "size_m", w), _num(f, "width_m", w, 0.0),
-                              _num(f, "wavelength_m", w, 0.5))
+        feat = TerrainFeature(
+            kind,
+            _vec(f, "p0", 2, w),
+            _vec(f, "p1", 2, w),
+            _num(f, "size_m", w),
+            _num(f, "width_m", w, 0.0),
+            _num(f, "wavelength_m", w, 0.5),
+        )
         terrain.append(feat)
         if kind == "log":  # the log is also something the camera sees
             mid = (feat.p0 + feat.p1) / 2
             length = float(np.linalg.norm(feat.p1 - feat.p0))
             yaw = math.atan2(*(feat.p1 - feat.p0)[::-1])
-            surfaces += box_surfaces(f"log{i}", mid, np.array([length, feat.size_m, feat.size_m]),
-                                     yaw, tex("gravel.png"), 256.0)
+            surfaces += box_surfaces(
+                f"log{i}",
+                mid,
+                np.array([length, feat.size_m, feat.size_m]),
+                yaw,
+                tex("gravel.png"),
+                256.0,
+            )
     sun = data.get("sun")
     sun_dir = None
     if sun:
@@ -346,7 +412,14 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         el = math.radians(_num(sun, "elevation_deg", where + " sun"))
         sun_dir = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     sky = data.get("sky", {})
-    return World(tuple(surfaces), ground, moving, tuple(terrain),
-                 _num(sky, "horizon", where, 190.0), _num(sky, "zenith", where, 235.0),
-                 sun_dir, int(_num(sun or {}, "bloom_half_width_px", where, 3.0)),
-                 str(data.get("name", default_name)))
+    return World(
+        tuple(surfaces),
+        ground,
+        moving,
+        tuple(terrain),
+        _num(sky, "horizon", where, 190.0),
+        _num(sky, "zenith", where, 235.0),
+        sun_dir,
+        int(_num(sun or {}, "bloom_half_width_px", where, 3.0)),
+        str(data.get("name", default_name)),
+    )

@@ -26,8 +26,12 @@ def test_drives_to_poster_and_stops_facing_it():
     # stop when the poster subtends what it would at 2.7 m: a figure of the geometry
     arrive = 2 * math.atan(POSTER_HALF_WIDTH_M / 2.7)
     with open_vehicle("sim://skid-steer?scenario=street") as vehicle:
-        session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.6,
-                          servo=ServoParams(arrive_subtended_rad=arrive))
+        session = Session(
+            vehicle,
+            vehicle.camera,
+            speed_limit_m_s=0.6,
+            servo=ServoParams(arrive_subtended_rad=arrive),
+        )
         session.step()
         sim = vehicle.sim
         centre = sim.world.surface(POSTER).corners().mean(axis=0)

@@ -41,11 +41,21 @@ def main() -> int:
     world = load_world("street.json")
     cam = UnifiedCamera()
     rc = RayCaster(world, cam)
-    poses = [Pose(0.2 * i, 0.05 * i, 0.6, 0.01 * math.sin(i), 0.02 * math.cos(i), 0.03 * i) for i in range(60)]
+    poses = [
+        Pose(0.2 * i, 0.05 * i, 0.6, 0.01 * math.sin(i), 0.02 * math.cos(i), 0.03 * i)
+        for i in range(60)
+    ]
     k = iter(range(10**6))
     med, p95 = timed(lambda: rc.render(poses[next(k) % 60], 0.0, ImagingEffects()), 60)
-    rows.append(("simulator render 640x640, 1 core (noise on)", f"{med:.1f} ms", f"{p95:.1f} ms",
-                 f"{1000 / med:.0f} frames/s", "bar: >= 30 frames/s"))
+    rows.append(
+        (
+            "simulator render 640x640, 1 core (noise on)",
+            f"{med:.1f} ms",
+            f"{p95:.1f} ms",
+            f"{1000 / med:.0f} frames/s",
+            "bar: >= 30 frames/s",
+        )
+    )
     disc = rc.render(Pose(0, 0, 0.6))
     view = VirtualView(0.1, 0.05)
     lut = ViewLUT.build(cam, view)
@@ -58,19 +68,38 @@ def main() -> int:
         cv2.remap(disc, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR)
 
     med_naive, _ = timed(no_table, 30)
-    rows.append(("virtual view 300x200 (lookup table)", f"{med_full * 1000:.0f} µs", "",
-                 f"{med_naive / med_full:.0f}x faster", f"peer: per-frame projection {med_naive:.2f} ms"))
+    rows.append(
+        (
+            "virtual view 300x200 (lookup table)",
+            f"{med_full * 1000:.0f} µs",
+            "",
+            f"{med_naive / med_full:.0f}x faster",
+            f"peer: per-frame projection {med_naive:.2f} ms",
+        )
+    )
     rows.append(("virtual view ROI 100x100", f"{med_roi * 1000:.0f} µs", "", "", ""))
     t0 = time.perf_counter()
     pano = Panorama(cam, 1024)
     build = (time.perf_counter() - t0) * 1000
     med_p, _ = timed(lambda: pano.render(disc), 200)
-    rows.append(("panorama 1024x256: build / per frame", f"{build:.0f} ms / {med_p * 1000:.0f} µs", "", "", ""))
+    rows.append(
+        (
+            "panorama 1024x256: build / per frame",
+            f"{build:.0f} ms / {med_p * 1000:.0f} µs",
+            "",
+            "",
+            "",
+        )
+    )
 
     # tracker vs MIL along a real approach
     with open_vehicle("sim://skid-steer") as v:
-        session = Session(v, v.camera, speed_limit_m_s=0.6, servo=ServoParams(
-            arrive_subtended_rad=2 * math.atan(1.2 / 2.7)))
+        session = Session(
+            v,
+            v.camera,
+            speed_limit_m_s=0.6,
+            servo=ServoParams(arrive_subtended_rad=2 * math.atan(1.2 / 2.7)),
+        )
         snap = session.step()
         session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
         snap = session.step()
@@ -79,7 +108,9 @@ def main() -> int:
         x, y = snap.track.corners_view_px.min(axis=0)
         x1, y1 = snap.track.corners_view_px.max(axis=0)
         mil = cv2.TrackerMIL.create()
-        mil.init(cv2.cvtColor(first, cv2.COLOR_GRAY2BGR), (int(x), int(y), int(x1 - x), int(y1 - y)))
+        mil.init(
+            cv2.cvtColor(first, cv2.COLOR_GRAY2BGR), (int(x), int(y), int(x1 - x), int(y1 - y))
+        )
         ours, theirs = [], []
         t_start = v.sim.t_s
         while session.driving and v.sim.t_s - t_start < 60:
@@ -95,12 +126,24 @@ def main() -> int:
             session.step()
         az, _, rng = v.sim.direction_of(centre)
         ours_med, theirs_med = statistics.median(ours), statistics.median(theirs)
-        rows.append(("template tracker per frame (40x40 max)", f"{ours_med:.2f} ms",
-                     f"{np.percentile(ours, 95):.2f} ms", f"{theirs_med / ours_med:.0f}x faster",
-                     f"peer: OpenCV TrackerMIL {theirs_med:.1f} ms"))
-        rows.append(("loopback approach from 15 m", f"stopped at {rng:.2f} m",
-                     f"facing {abs(math.degrees(az)):.1f} deg off", session.mode_status,
-                     f"{v.sim.t_s - t_start:.1f} s simulated"))
+        rows.append(
+            (
+                "template tracker per frame (40x40 max)",
+                f"{ours_med:.2f} ms",
+                f"{np.percentile(ours, 95):.2f} ms",
+                f"{theirs_med / ours_med:.0f}x faster",
+                f"peer: OpenCV TrackerMIL {theirs_med:.1f} ms",
+            )
+        )
+        rows.append(
+            (
+                "loopback approach from 15 m",
+                f"stopped at {rng:.2f} m",
+                f"facing {abs(math.degrees(az)):.1f} deg off",
+                session.mode_status,
+                f"{v.sim.t_s - t_start:.1f} s simulated",
+            )
+        )
     print("| measurement | median | p95 / detail | figure | note |")
     print("|---|---|---|---|---|")
     for r in rows:

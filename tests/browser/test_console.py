@@ -16,11 +16,13 @@ def screen_of(ui, client, plane, px, py, box):
     cam = client.camera
     x, y = plane.point_of(px, py)
     w, qx, qy, qz = cam.wxyz
-    R = np.array([
-        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)],
-        [2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)],
-        [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
-    ])
+    R = np.array(
+        [
+            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)],
+            [2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)],
+            [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
+        ]
+    )
     c = R.T @ (np.array([x, y, 0.0]) - np.asarray(cam.position))
     t = math.tan(cam.fov / 2)
     u = (c[0] / c[2] / (t * cam.aspect) + 1) / 2

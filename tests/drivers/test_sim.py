@@ -7,7 +7,12 @@ import pytest
 
 from drivers import VehicleNotAvailableError, VelocityCommand, open_vehicle
 from drivers.errors import ConfigError
-from drivers.sim.kinematics import SkidSteerParams, SkidSteerState, body_pose_on_terrain, step_skid_steer
+from drivers.sim.kinematics import (
+    SkidSteerParams,
+    SkidSteerState,
+    body_pose_on_terrain,
+    step_skid_steer,
+)
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
@@ -107,7 +112,9 @@ def test_commands_are_clamped_and_close_is_idempotent():
         VelocityCommand(float("nan"))
 
 
-@pytest.mark.parametrize("url", ["bogus://x", "no-scheme", "sim://hovercraft", "sim://skid-steer?colour=red"])
+@pytest.mark.parametrize(
+    "url", ["bogus://x", "no-scheme", "sim://hovercraft", "sim://skid-steer?colour=red"]
+)
 def test_bad_vehicle_urls(url):
     with pytest.raises((VehicleNotAvailableError, ConfigError)):
         open_vehicle(url)

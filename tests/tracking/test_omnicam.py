@@ -37,7 +37,9 @@ VECTORS = json.loads(SPEC.read_text())
 @pytest.mark.parametrize("e", VECTORS["camera_projection"])
 def test_projection_vectors(e):
     cam = camera_from_dict(e["camera"])
-    uv = cam.project(direction_to_ray(math.radians(e["azimuth_deg"]), math.radians(e["elevation_deg"])))
+    uv = cam.project(
+        direction_to_ray(math.radians(e["azimuth_deg"]), math.radians(e["elevation_deg"]))
+    )
     assert abs(uv[0] - e["u"]) < 1e-6 and abs(uv[1] - e["v"]) < 1e-6
 
 
@@ -85,7 +87,10 @@ def test_centre_rim_and_bad_input():
     cam = UnifiedCamera()
     assert np.allclose(cam.lift([cam.cx, cam.cy]), [0, 0, -1])  # the centre looks straight down
     rim = cam.project(direction_to_ray(0.3, cam.max_elevation_rad))
-    assert abs(np.hypot(rim[0] - cam.cx, rim[1] - cam.cy) - 160 * math.tan(math.radians(45 + 17.5))) < 1e-9
+    assert (
+        abs(np.hypot(rim[0] - cam.cx, rim[1] - cam.cy) - 160 * math.tan(math.radians(45 + 17.5)))
+        < 1e-9
+    )
     for bad in ([np.nan, 0, 1], [np.inf, 0, 0]):
         with pytest.raises(ValueError):
             cam.project(bad)
@@ -144,9 +149,14 @@ def test_view_from_disc_agrees_with_direct_pinhole_render():
     Rv = view.rotation
     R_wp = vehicle.rotation @ np.stack([Rv[2], -Rv[0], -Rv[1]], axis=1)
     r, p, y = rpy_from_rotation(R_wp)
-    pin = PinholeCamera(view.f, view.f, (view.width - 1) / 2, (view.height - 1) / 2, view.width, view.height)
-    direct = RayCaster(world, pin).render(Pose(vehicle.x_m, vehicle.y_m, vehicle.z_m, r, p, y), 0.0,
-                                          ImagingEffects(noise_std=0, blooming=False))
+    pin = PinholeCamera(
+        view.f, view.f, (view.width - 1) / 2, (view.height - 1) / 2, view.width, view.height
+    )
+    direct = RayCaster(world, pin).render(
+        Pose(vehicle.x_m, vehicle.y_m, vehicle.z_m, r, p, y),
+        0.0,
+        ImagingEffects(noise_std=0, blooming=False),
+    )
     # compare where the omnicam sees (below its rim) and above the horizon: the hall's wall
     # and poster; the ground's texture level of detail differs between the two cameras
     v, u = np.mgrid[0 : view.height, 0 : view.width]

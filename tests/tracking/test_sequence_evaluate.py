@@ -1,7 +1,6 @@
 """Sequences on disk, the recorder's ground truth, and the evaluator end to end."""
 
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -18,8 +17,9 @@ from tracking.sequence import SequenceError, load_sequence
 
 @pytest.fixture(scope="module")
 def smooth(tmp_path_factory):
-    return record("smooth_approach", tmp_path_factory.mktemp("seq") / "smooth", duration_s=3.0,
-                  progress=False)
+    return record(
+        "smooth_approach", tmp_path_factory.mktemp("seq") / "smooth", duration_s=3.0, progress=False
+    )
 
 
 def test_recorded_truth_matches_the_init_box(smooth):
@@ -27,7 +27,9 @@ def test_recorded_truth_matches_the_init_box(smooth):
     assert len(seq.frame_paths) == 46 and seq.truth.visible.all()
     x, y, w, h = seq.init.box
     view = seq.init.view
-    rays = view.pixel_to_ray(np.array([[x + w / 2, y + h / 2], [x, y], [x + w, y], [x + w, y + h], [x, y + h]]))
+    rays = view.pixel_to_ray(
+        np.array([[x + w / 2, y + h / 2], [x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+    )
     truth = np.vstack([seq.truth.centre_deg[:1], seq.truth.corners_deg[0]])
     t = direction_to_ray(np.radians(truth[:, 0]), np.radians(truth[:, 1]))
     assert np.max(np.linalg.norm(rays - t, axis=1)) < 1e-6
@@ -63,14 +65,28 @@ def _broken(smooth, tmp_path, how):
     return d
 
 
-@pytest.mark.parametrize("how,match", [
-    (lambda d: (d / "camera.json").unlink(), "camera.json is missing"),
-    (lambda d: (d / "camera.json").write_text("{"), "not valid JSON"),
-    (lambda d: (d / "init.json").write_text(json.dumps({"frame": 0})), "init.json"),
-    (lambda d: (d / "groundtruth.csv").write_text("frame,time_s\n0,0\n"), "missing columns"),
-    (lambda d: (d / "frames" / "000003.png").unlink(), "expected 000003.png"),
-    (lambda d: (d / "init.json").write_text(json.dumps({"frame": 999, "view": {"azimuth_deg": 0, "altitude_deg": 0}, "box": [1, 1, 9, 9]})), "not among"),
-])
+@pytest.mark.parametrize(
+    "how,match",
+    [
+        (lambda d: (d / "camera.json").unlink(), "camera.json is missing"),
+        (lambda d: (d / "camera.json").write_text("{"), "not valid JSON"),
+        (lambda d: (d / "init.json").write_text(json.dumps({"frame": 0})), "init.json"),
+        (lambda d: (d / "groundtruth.csv").write_text("frame,time_s\n0,0\n"), "missing columns"),
+        (lambda d: (d / "frames" / "000003.png").unlink(), "expected 000003.png"),
+        (
+            lambda d: (d / "init.json").write_text(
+                json.dumps(
+                    {
+                        "frame": 999,
+                        "view": {"azimuth_deg": 0, "altitude_deg": 0},
+                        "box": [1, 1, 9, 9],
+                    }
+                )
+            ),
+            "not among",
+        ),
+    ],
+)
 def test_malformed_sequences_give_clear_errors(smooth, tmp_path, how, match):
     with pytest.raises(SequenceError, match=match):
         load_sequence(_broken(smooth, tmp_path, how))
@@ -78,7 +94,10 @@ def test_malformed_sequences_give_clear_errors(smooth, tmp_path, how, match):
 
 def test_corrupt_frame_is_a_one_line_error(smooth, tmp_path):
     d = _broken(smooth, tmp_path, lambda d: (d / "frames" / "000002.png").write_bytes(b"garbage"))
-    r = subprocess.run([sys.executable, "-m", "tracking.evaluate", str(d), "--quiet"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "tracking.evaluate", str(d), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "000002.png" in r.stderr
