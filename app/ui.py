@@ -35,15 +35,19 @@ class ImagePlane:
     centre_xy: tuple[float, float]
     units_per_px: float
 
+    def _top_left(self) -> tuple[float, float]:
+        return (
+            self.centre_xy[0] - self.width_px * self.units_per_px / 2,
+            self.centre_xy[1] - self.height_px * self.units_per_px / 2,
+        )
+
     def pixel_of(self, x: float, y: float) -> tuple[float, float]:
         """Image pixel (pixel centres at integers) of a point on the plane."""
-        left = self.centre_xy[0] - self.width_px * self.units_per_px / 2
-        top = self.centre_xy[1] - self.height_px * self.units_per_px / 2
+        left, top = self._top_left()
         return (x - left) / self.units_per_px - 0.5, (y - top) / self.units_per_px - 0.5
 
     def point_of(self, px: float, py: float) -> tuple[float, float]:
-        left = self.centre_xy[0] - self.width_px * self.units_per_px / 2
-        top = self.centre_xy[1] - self.height_px * self.units_per_px / 2
+        left, top = self._top_left()
         return left + (px + 0.5) * self.units_per_px, top + (py + 0.5) * self.units_per_px
 
     def contains(self, px: float, py: float) -> bool:

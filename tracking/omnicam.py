@@ -369,6 +369,20 @@ def apply_homography(H: np.ndarray, pixels: Any) -> np.ndarray:
     return h[..., :2] / h[..., 2:3]
 
 
+def lookup_maps(camera: Camera, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap maps (float32) into a camera image for a grid of rays (H, W, 3).
+
+    Rays the camera does not image map far outside the image, so remap paints them black.
+    """
+    uv = camera.project(rays)
+    uv[~camera.imaged(rays)] = -1e4
+    uv = np.nan_to_num(uv, nan=-1e4)
+    return (
+        np.ascontiguousarray(uv[..., 0], dtype=np.float32),
+        np.ascontiguousarray(uv[..., 1], dtype=np.float32),
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class ViewLUT:
     """A virtual view with its lookup table into one camera's image (built once)."""
@@ -381,16 +395,7 @@ class ViewLUT:
     @classmethod
     def build(cls, camera: Camera, view: VirtualView) -> ViewLUT:
         v, u = np.mgrid[0 : view.height, 0 : view.width].astype(np.float64)
-        rays = view.pixel_to_ray(np.stack([u, v], axis=-1))
-        uv = camera.project(rays)
-        uv[~camera.imaged(rays)] = -1e4  # outside the mirror: black (remap border)
-        uv = np.nan_to_num(uv, nan=-1e4)
-        return cls(
-            view,
-            camera,
-            np.ascontiguousarray(uv[..., 0], dtype=np.float32),
-            np.ascontiguousarray(uv[..., 1], dtype=np.float32),
-        )
+        return cls(view, camera, *lookup_maps(camera, view.pixel_to_ray(np.stack([u, v], axis=-1))))
 
     def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The whole view remapped from a camera image (bilinear)."""
@@ -494,12 +499,7 @@ class Panorama:
         self.height = max(2, int(round((self.max_el - self.min_el) * self.px_per_rad)))
         v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
         az, el = self.pixel_to_direction(np.stack([u, v], axis=-1))
-        rays = direction_to_ray(az, el)
-        uv = camera.project(rays)
-        uv[~camera.imaged(rays)] = -1e4
-        uv = np.nan_to_num(uv, nan=-1e4)
-        self.map_x = np.ascontiguousarray(uv[..., 0], dtype=np.float32)
-        self.map_y = np.ascontiguousarray(uv[..., 1], dtype=np.float32)
+        self.map_x, self.map_y = lookup_maps(camera, direction_to_ray(az, el))
 
     def pixel_to_direction(self, pixels: Any) -> tuple[np.ndarray, np.ndarray]:
         p = _check_pixels(pixels)

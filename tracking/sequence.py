@@ -20,38 +20,11 @@ from drivers.camera import CameraSource, Frame
 from drivers.errors import ConfigError
 from tracking.omnicam import Camera, VirtualView, camera_from_dict
 
-GT_COLUMNS = [
-    "frame",
-    "time_s",
-    "visible",
-    "azimuth_deg",
-    "elevation_deg",
-    "range_m",
-    "c0_az",
-    "c0_el",
-    "c1_az",
-    "c1_el",
-    "c2_az",
-    "c2_el",
-    "c3_az",
-    "c3_el",
-]
+DIRECTION_COLUMNS = ["azimuth_deg", "elevation_deg"]
+CORNER_COLUMNS = [f"c{i}_{a}" for i in range(4) for a in ("az", "el")]
+GT_COLUMNS = ["frame", "time_s", "visible", *DIRECTION_COLUMNS, "range_m", *CORNER_COLUMNS]
 POSE_COLUMNS = ["frame", "time_s", "x", "y", "z", "roll_deg", "pitch_deg", "yaw_deg"]
-RESULT_COLUMNS = [
-    "frame",
-    "status",
-    "azimuth_deg",
-    "elevation_deg",
-    "c0_az",
-    "c0_el",
-    "c1_az",
-    "c1_el",
-    "c2_az",
-    "c2_el",
-    "c3_az",
-    "c3_el",
-    "time_ms",
-]
+RESULT_COLUMNS = ["frame", "status", *DIRECTION_COLUMNS, *CORNER_COLUMNS, "time_ms"]
 
 
 class SequenceError(ConfigError):

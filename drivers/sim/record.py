@@ -17,6 +17,7 @@ from drivers.errors import ConfigError
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import Surface, WorldError
+from tracking.frames import Pose
 from tracking.omnicam import VirtualView
 from tracking.sequence import InitSpec, SequenceWriter
 
@@ -49,6 +50,9 @@ def record(
     scenario = load_scenario(scenario_name)
     if not scenario.target:
         raise ConfigError(f"scenario {scenario.name} names no target")
+    if scenario.camera_mount != Pose():
+        # the format's vehicle frame has its origin at the camera's viewpoint
+        raise ConfigError(f"scenario {scenario.name}: sequences need an identity camera mount")
     sim = Simulation(scenario)
     target = sim.world.surface(scenario.target)
     init, points = init_for_target(sim, target)

@@ -11,6 +11,7 @@ import numpy as np
 
 from drivers.base import VelocityCommand
 from drivers.sim.world import STATIC_DIR, World, WorldError, load_world, world_from_dict
+from tracking.frames import Pose
 from tracking.omnicam import Camera, UnifiedCamera, camera_from_dict
 
 SCENARIO_DIR = STATIC_DIR / "scenarios"
@@ -37,6 +38,7 @@ class Scenario:
     noise_std: float
     blooming: bool
     camera_height_m: float
+    camera_mount: Pose = Pose()  # camera in the vehicle frame; identity for the omnicam
 
     def scripted_command(self, t_s: float) -> VelocityCommand | None:
         for step in self.script:
@@ -48,6 +50,20 @@ class Scenario:
         if len(self.gain_keys) == 0:
             return 1.0
         return float(np.interp(t_s, self.gain_keys[:, 0], self.gain_keys[:, 1]))
+
+
+def _mount(d: dict | None) -> Pose:
+    """Camera mount {x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg} in the vehicle frame."""
+    if not d:
+        return Pose()
+    return Pose(
+        float(d.get("x_m", 0.0)),
+        float(d.get("y_m", 0.0)),
+        float(d.get("z_m", 0.0)),
+        math.radians(float(d.get("roll_deg", 0.0))),
+        math.radians(float(d.get("pitch_deg", 0.0))),
+        math.radians(float(d.get("yaw_deg", 0.0))),
+    )
 
 
 def scenario_names() -> list[str]:
@@ -123,6 +139,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             noise_std=float(data.get("noise_std", 2.0)),
             blooming=bool(data.get("blooming", True)),
             camera_height_m=float(data.get("camera_height_m", 0.6)),
+            camera_mount=_mount(data.get("camera_mount")),
         )
     except WorldError:
         raise

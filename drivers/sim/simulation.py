@@ -85,7 +85,12 @@ class Simulation:
     def render(self) -> np.ndarray:
         s = self.scenario
         fx = ImagingEffects(noise_std=s.noise_std, gain=s.gain(self.t_s), blooming=s.blooming)
-        return self.renderer.render(self.pose(), self.t_s, fx)
+        return self.renderer.render(self.camera_pose(), self.t_s, fx)
+
+    def camera_pose(self) -> Pose:
+        """World pose of the camera: the vehicle pose and the scenario's camera mount."""
+        mount = self.scenario.camera_mount
+        return self.pose() if mount == Pose() else self.pose().compose(mount)
 
     def direction_of(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(azimuth_rad, elevation_rad, range_m) of world points in the vehicle frame now."""
