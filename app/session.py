@@ -82,20 +82,17 @@ class Session:
             raise
         for intent in self.inbox.drain():
             self._apply(intent, frame)
-        if (
-            self.tracker is not None
-            and self.track is not None
-            and frame.index > 0
-            and (self.track.stamp_s < frame.stamp_s)
-        ):
-            self.track = self.tracker.update(frame.image, frame.stamp_s)
+        telemetry = self.vehicle.telemetry()
+        tracker = self.tracker
+        if tracker is not None and self.track is not None and self.track.stamp_s < frame.stamp_s:
+            self.track = tracker.update(frame.image, frame.stamp_s, telemetry.yaw_rate_rad_s)
             if self.track.tracking:
                 self.last_tracked_s = frame.stamp_s
-        telemetry = self.vehicle.telemetry()
         cmd = STOP
         if self.estopped:
             self.mode_status = "E-STOP"
         elif self.driving and self.track is not None:
+            previous = self.sent[-1][1] if self.sent else STOP
             out = servo_command(
                 self.track,
                 telemetry,
@@ -103,6 +100,7 @@ class Session:
                 self.last_tracked_s,
                 frame.stamp_s,
                 self.servo_params,
+                previous,
             )
             cmd, self.mode_status = out.command, out.status
             if out.done:

@@ -19,7 +19,7 @@ from drivers.errors import ConfigError
 from tracking.omnicam import ViewBank, ViewLUT, direction_to_ray
 from tracking.scores import Scores, score
 from tracking.sequence import RESULT_COLUMNS, Sequence, load_sequence
-from tracking.template import TRACKING, TemplateTracker, TrackerParams
+from tracking.template import LOST, TRACKING, TemplateTracker, TrackerParams
 
 
 def run_tracker(seq: Sequence, params: TrackerParams | None = None, progress: bool = False):
@@ -38,9 +38,11 @@ def run_tracker(seq: Sequence, params: TrackerParams | None = None, progress: bo
             st = tracker.start(img, ViewLUT.build(seq.camera, seq.init.view), seq.init.box, t)
         else:
             st = tracker.update(img, t)
-        row = {"frame": i, "status": st.status, "time_ms": f"{st.time_s * 1000:.3f}"}
+        # the format knows tracking, recovering and lost; a wide search is recovering
+        status = st.status if st.status in (TRACKING, LOST) else "recovering"
+        row = {"frame": i, "status": status, "time_ms": f"{st.time_s * 1000:.3f}"}
         keys = RESULT_COLUMNS[2:12]
-        if st.status == TRACKING:
+        if status == TRACKING:
             vals = [
                 math.degrees(st.azimuth_rad),
                 math.degrees(st.elevation_rad),

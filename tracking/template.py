@@ -1,16 +1,23 @@
 """The template tracker: normalised-correlation search, then affine inverse-compositional
 SSD refinement, in a virtual perspective view of the omnicam image (the paper's tracker).
 
-All work happens in the view's pixel frame. The template is sampled once, at start, on a
-grid of at most `template_px` samples a side; the warp W maps template coordinates
-(centred, in samples) to view pixels: W(x) = A x + b. Each cycle:
-1. only the view window around the predicted template is remapped from the disc;
-2. correlation search of +-search_radius samples bootstraps the translation;
-3. `affine_iterations` of inverse-compositional updates (Hessian once per template);
-4. the result is accepted when the variance-normalised residual and the correlation
-   pass their thresholds, else the previous warp is kept and the state says so;
-5. when the window nears the view's edge the track moves to the bank view nearest the
-   target through the homography between the two views (view transfer).
+All work happens in the view's pixel frame. The template is sampled on a grid of at
+most `template_px` samples a side; the warp W maps template coordinates (centred, in
+samples) to view pixels: W(x) = A x + b. Each cycle:
+1. a constant-velocity Kalman filter on the direction (and the vehicle's yaw rate, when
+   given) predicts where the template is; the warp is moved there;
+2. when the window nears the view's edge the track moves to the bank view nearest the
+   target through the homography between the two views (view transfer);
+3. only the view window around the prediction is remapped from the disc, after
+   blooming suppression of the disc rows that window reads;
+4. correlation search of +-16 px (+-32 px while recovering) bootstraps the translation;
+5. `affine_iterations` inverse-compositional updates (Hessian once per template);
+6. loss detection: the result is rejected when the variance-normalised residual is
+   above 1, rises faster than a set rate, or the correlation is under rho_min;
+7. a rejected frame keeps the prediction; after `recover_for_s` without success the
+   tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
+8. the template is re-cut at its reference size, centred on the designated point, when
+   its size changes by more than SRmax (either way) or its shape drifts too far.
 """
 
 from __future__ import annotations
@@ -22,30 +29,45 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from tracking.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.kalman import DirectionFilter
 from tracking.omnicam import (
     Camera,
+    UnifiedCamera,
     ViewBank,
     ViewLUT,
     VirtualView,
     angle_between,
     apply_homography,
+    direction_to_ray,
+    lookup_maps,
     ray_to_direction,
     view_transfer_homography,
 )
 
-TRACKING, RECOVERING, LOST = "tracking", "recovering", "lost"
+TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
 
 
 @dataclass(frozen=True)
 class TrackerParams:
     template_px: int = 40  # largest template side, in samples
     search_radius_px: int = 16  # correlation search, +- view pixels
+    recovery_radius_px: int = 32  # while recovering
     affine_iterations: int = 10
     max_residual: float = 1.0  # variance-normalised SSD per sample
+    max_residual_rise_per_s: float = 8.0  # faster rises are a loss
     min_correlation: float = 0.8  # rho_min of the correlation search
     edge_margin_px: float = 8.0  # transfer views when the window comes this close to the edge
-    lost_after_s: float = 2.0  # not tracked this long: lost
-    max_growth: float = 0.3  # re-cut the template when it has grown by this much (SRmax)
+    recover_for_s: float = 2.0  # recovering this long: wide search
+    wide_search_for_s: float = 4.0  # then lost
+    wide_sector_deg: float = 20.0
+    max_growth: float = 0.3  # SRmax: relative size change (either way) that re-cuts
+    max_total_growth: float = 50.0  # SAmax: against the first template
+    max_rotation_deg: float = 12.0  # shape drift that re-cuts
+    max_skew: float = 0.15
+    max_aspect_change: float = 0.3
+    suppress_blooming: bool = True
+    predict: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,19 +84,42 @@ class TrackState:
     view: VirtualView
     residual: float
     correlation: float
-    template_size_px: tuple[float, float]  # width, height in view pixels
+    template_size_px: tuple[float, float]  # width, height of the designated box, view px
     subtended_rad: float  # the larger angle across the designated box
     time_s: float  # this cycle's tracker time
+    phase_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  # view, search, affine
 
     @property
     def tracking(self) -> bool:
         return self.status == TRACKING
 
 
+@dataclass(frozen=True)
+class SizeEvent:
+    stamp_s: float
+    width_px: float
+    height_px: float
+    event: str  # "start", "grew", "shrank", "shape", "sample"
+
+
 def _affine3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     M = np.eye(3)
     M[:2, :2], M[:2, 2] = A, b
     return M
+
+
+def affine_shape(A: np.ndarray) -> tuple[float, float, float, float]:
+    """(rotation rad, x scale, y scale, skew) of A = R(rotation) [[sx, skew*sy], [0, sy]]."""
+    Q, Rm = np.linalg.qr(A)
+    sgn = np.sign(np.diag(Rm))
+    sgn[sgn == 0] = 1.0
+    Q, Rm = Q * sgn, (Rm.T * sgn).T
+    return (
+        math.atan2(Q[1, 0], Q[0, 0]),
+        float(Rm[0, 0]),
+        float(Rm[1, 1]),
+        float(Rm[0, 1] / Rm[1, 1]),
+    )
 
 
 class TemplateTracker:
@@ -89,6 +134,8 @@ class TemplateTracker:
         self.lut: ViewLUT | None = None
         self.state: TrackState | None = None
         self.transfers = 0
+        self.recuts = 0
+        self.size_history: list[SizeEvent] = []
 
     # ----------------------------------------------------------------- start
     def start(self, image: np.ndarray, lut: ViewLUT, box_xywh, stamp_s: float = 0.0) -> TrackState:
@@ -107,14 +154,20 @@ class TemplateTracker:
         self.half = np.array([w / (2 * scale), h / (2 * scale)])
         self.lut = lut
         self.ref_scale = scale
-        self.growth = 1.0  # how much the designated template has grown in re-cuts
         self.D = np.eye(2)  # current template coordinates -> the designated template's
-        self.recuts = 0
         self.A = np.eye(2) * scale
         self.b = np.array([x + w / 2, y + h / 2])
+        image = self._debloomed(image, None, self._disc_rows(self._window_rect(2)))
         roi, origin = self._roi(image, pad=2)
         self._cut_template(roi, origin)
+        self.first_size = self._designated_size()
+        self.size_history = [SizeEvent(stamp_s, *self.first_size, "start")]
         self._last_good_s = stamp_s
+        self._last_residual = (0.0, stamp_s)
+        az, el = ray_to_direction(view.pixel_to_ray(self.b))
+        self.kf = DirectionFilter(float(az), float(el), stamp_s)
+        self._wide: dict | None = None
+        self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
 
@@ -135,23 +188,9 @@ class TemplateTracker:
         self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
         self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
         self.sd = sd
+        self.sdT = np.ascontiguousarray(sd.T)
         self.H_inv = np.linalg.inv(Hm)
-
-    def _maybe_recut(self, roi: np.ndarray, origin: np.ndarray) -> None:
-        """Grown past max_growth since the last cut: re-cut at the reference size, same centre."""
-        scale = math.sqrt(float(np.linalg.det(self.A)))
-        if scale <= self.ref_scale * (1.0 + self.params.max_growth):
-            return
-        A_old = self.A
-        self.A = np.eye(2) * self.ref_scale
-        try:
-            self._cut_template(roi, origin)
-        except ValueError:
-            self.A = A_old  # keep the old template rather than a blank one
-            return
-        self.D = np.linalg.inv(self.A) @ A_old @ self.D
-        self.growth *= scale / self.ref_scale
-        self.recuts += 1
+        self.cut_size = (float(np.linalg.norm(self.A[:, 0])), float(np.linalg.norm(self.A[:, 1])))
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
         nx, ny = self.n
@@ -160,67 +199,147 @@ class TemplateTracker:
         return np.meshgrid(xs, ys)
 
     # ------------------------------------------------------------- per frame
-    def update(self, image: np.ndarray, stamp_s: float) -> TrackState:
-        """Track into a new camera image; returns (and keeps) the new state."""
+    def update(
+        self,
+        image: np.ndarray,
+        stamp_s: float,
+        yaw_rate_rad_s: float | None = None,
+        bands: list[Band] | None = None,
+    ) -> TrackState:
+        """Track into a new camera image; returns (and keeps) the new state.
+
+        yaw_rate_rad_s: the vehicle's yaw rate, when known (feeds the prediction).
+        bands: bloomed columns already found in this image (several trackers share them).
+        """
         if self.lut is None:
             raise RuntimeError("start() the tracker before update()")
+        if self.status == LOST:
+            self.state = self._state(LOST, stamp_s, math.inf, 0.0, 0.0, self._window_box())
+            return self.state
         t0 = time.perf_counter()
         p = self.params
+        if p.predict:
+            az, el = self.kf.predict(stamp_s, yaw_rate_rad_s)
+            pred = self.lut.view.ray_to_pixel(direction_to_ray(az, el))
+            if np.all(np.isfinite(pred)):
+                self.b = pred
+        if self.status == WIDE_SEARCH:
+            return self._wide_search(image, stamp_s, bands, t0)
         self._maybe_transfer()
         A0, b0 = self.A.copy(), self.b.copy()
         scale = math.sqrt(abs(np.linalg.det(self.A)))
-        R = self._search_samples(scale)
+        radius = p.search_radius_px if self.status == TRACKING else p.recovery_radius_px
+        R = self._search_samples(scale, radius)
+        rect = self._window_rect(R + 2)
+        image = self._debloomed(image, bands, self._disc_rows(rect))
         roi, origin = self._roi(image, pad=R + 2)
         if scale > 1.5:  # sampling sparser than the view's pixels: low-pass first
             roi = cv2.GaussianBlur(roi, (0, 0), 0.5 * scale)
+        t1 = time.perf_counter()
         nx, ny = self.n
         window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
         score = cv2.matchTemplate(window, self.T_u8, cv2.TM_CCOEFF_NORMED)
         _, rho, _, loc = cv2.minMaxLoc(score)
         dx, dy = loc[0] - R + _peak(score, loc, 0), loc[1] - R + _peak(score, loc, 1)
         self.b = self.b + self.A @ np.array([dx, dy])
+        t2 = time.perf_counter()
         residual = self._refine(roi, origin)
-        ok = rho >= p.min_correlation and residual <= p.max_residual and self._sane()
+        t3 = time.perf_counter()
+        r_prev, s_prev = self._last_residual
+        rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3) > p.max_residual_rise_per_s
+        ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
         if ok:
             self._last_good_s = stamp_s
+            self._last_residual = (residual, stamp_s)
             status = TRACKING
-            self._maybe_recut(roi, origin)
+            az, el = ray_to_direction(self.lut.view.pixel_to_ray(self.b))
+            self.kf.update(float(az), float(el))
+            self._maybe_recut(roi, origin, stamp_s)
         else:
             self.A, self.b = A0, b0
-            status = LOST if stamp_s - self._last_good_s > p.lost_after_s else RECOVERING
-        box = self._window_box()
+            status = RECOVERING
+            if stamp_s - self._last_good_s > p.recover_for_s:
+                status = WIDE_SEARCH
+                self._wide = None
+        self.status = status
         self.state = self._state(
-            status, stamp_s, residual, float(rho), time.perf_counter() - t0, box
+            status,
+            stamp_s,
+            residual,
+            float(rho),
+            time.perf_counter() - t0,
+            self._window_box(),
+            (t1 - t0, t2 - t1, t3 - t2),
         )
         return self.state
 
     def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
         nx, ny = self.n
-        e = None
         for _ in range(self.params.affine_iterations):
-            I = self._sample(roi, origin, nx, ny)
-            std = float(I.std())
-            if std < 1e-6:
+            e = self._error(roi, origin, nx, ny)
+            if e is None:
                 return math.inf
-            e = (I - I.mean()) / std - self.T
-            dp = self.H_inv @ (self.sd.T @ e.reshape(-1).astype(np.float64))
+            dp = self.H_inv @ (self.sdT @ e.reshape(-1))
             dW = np.array([[1 + dp[0], dp[2], dp[4]], [dp[1], 1 + dp[3], dp[5]], [0, 0, 1]])
             M = _affine3(self.A, self.b) @ np.linalg.inv(dW)
             self.A, self.b = M[:2, :2], M[:2, 2]
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
-        I = self._sample(roi, origin, nx, ny)
-        std = float(I.std())
+        e = self._error(roi, origin, nx, ny)
+        return math.inf if e is None else float(np.mean(e * e))
+
+    def _error(self, roi, origin, nx, ny) -> np.ndarray | None:
+        """Variance-normalised warped image minus template; None if the patch is flat."""
+        warped = self._sample(roi, origin, nx, ny)
+        std = float(warped.std())
         if std < 1e-6:
-            return math.inf
-        e = (I - I.mean()) / std - self.T
-        return float(np.mean(e * e))
+            return None
+        return ((warped - warped.mean()) / std - self.T).astype(np.float64)
 
     def _sane(self) -> bool:
         det = float(np.linalg.det(self.A))
         if not det > 0 or not np.all(np.isfinite(self.A)):
             return False
-        return self.lut.view.contains(self.b)
+        return bool(self.lut.view.contains(self.b))
+
+    # ------------------------------------------------------ template updates
+    def _designated_size(self) -> tuple[float, float]:
+        c = self.designated_corners()
+        return float(np.linalg.norm(c[1] - c[0])), float(np.linalg.norm(c[3] - c[0]))
+
+    def _maybe_recut(self, roi: np.ndarray, origin: np.ndarray, stamp_s: float) -> None:
+        """Re-cut at the reference size, same centre, when size or shape drifted too far."""
+        p = self.params
+        sx = float(np.linalg.norm(self.A[:, 0]))
+        sy = float(np.linalg.norm(self.A[:, 1]))
+        rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
+        total = max(sx, sy) / self.ref_scale
+        event = None
+        if max(rx, ry) > p.max_growth or total > p.max_total_growth:
+            event = "grew"
+        elif min(rx, ry) < -p.max_growth:
+            event = "shrank"
+        else:
+            rot, ax, ay, skew = affine_shape(self.A)
+            if (
+                abs(rot) > math.radians(p.max_rotation_deg)
+                or abs(skew) > p.max_skew
+                or abs(ax / ay - 1.0) > p.max_aspect_change
+            ):
+                event = "shape"
+        if event is None:
+            return
+        A_old = self.A
+        self.A = np.eye(2) * self.ref_scale
+        try:
+            self._cut_template(roi, origin)
+        except ValueError:
+            self.A = A_old  # keep the old template rather than a blank one
+            self.cut_size = (sx, sy)
+            return
+        self.D = np.linalg.inv(self.A) @ A_old @ self.D
+        self.recuts += 1
+        self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
 
     # --------------------------------------------------------------- windows
     def _window_corners(self, pad: float) -> np.ndarray:
@@ -234,9 +353,10 @@ class TemplateTracker:
         c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         return c @ (self.A @ self.D).T + self.b
 
-    def _search_samples(self, scale: float) -> int:
-        """The search radius in template samples (it is set in view pixels)."""
-        return max(2, math.ceil(self.params.search_radius_px / max(scale, 1e-6)))
+    def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
+        """A search radius set in view pixels, in template samples."""
+        r = self.params.search_radius_px if radius_px is None else radius_px
+        return max(2, math.ceil(r / max(scale, 1e-6)))
 
     def _window_box(self) -> tuple[float, float, float, float]:
         scale = math.sqrt(abs(np.linalg.det(self.A)))
@@ -248,8 +368,8 @@ class TemplateTracker:
             float(c[:, 1].max()),
         )
 
-    def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
-        """The view's pixels around the warped template (+pad samples), as float32."""
+    def _window_rect(self, pad: float) -> tuple[int, int, int, int]:
+        """Integer view rectangle (x0, y0, x1, y1) holding the template + pad samples."""
         c = self._window_corners(pad + 1)
         view = self.lut.view
         x0 = int(max(0, math.floor(c[:, 0].min())))
@@ -257,7 +377,31 @@ class TemplateTracker:
         x1 = int(min(view.width, math.ceil(c[:, 0].max()) + 1))
         y1 = int(min(view.height, math.ceil(c[:, 1].max()) + 1))
         if x1 - x0 < 2 or y1 - y0 < 2:
-            x0, y0, x1, y1 = 0, 0, view.width, view.height
+            return 0, 0, view.width, view.height
+        return x0, y0, x1, y1
+
+    def _disc_rows(self, rect) -> tuple[int, int]:
+        """Rows of the camera image that a view rectangle reads."""
+        x0, y0, x1, y1 = rect
+        my = self.lut.map_y[y0:y1, x0:x1]
+        valid = my > -1e3
+        if not valid.any():
+            return 0, 0
+        v = my[valid]
+        return int(v.min()) - 1, int(v.max()) + 2
+
+    def _debloomed(self, image, bands, rows):
+        if not self.params.suppress_blooming or not isinstance(self.camera, UnifiedCamera):
+            return image
+        if bands is None:
+            bands = find_bloomed_columns(image)
+        if not bands:
+            return image
+        return suppress_blooming(image, self.camera.cx, self.camera.cy, rows, bands)
+
+    def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+        """The view's pixels around the warped template (+pad samples), as float32."""
+        x0, y0, x1, y1 = self._window_rect(pad)
         roi = self.lut.render_roi(image, x0, y0, x1 - x0, y1 - y0)
         return roi.astype(np.float32), np.array([x0, y0], dtype=np.float64)
 
@@ -277,8 +421,8 @@ class TemplateTracker:
     # ---------------------------------------------------------- view transfer
     def _maybe_transfer(self) -> None:
         view = self.lut.view
-        x0, y0, x1, y1 = self._window_box()
         m = self.params.edge_margin_px
+        x0, y0, x1, y1 = self._window_box()
         if x0 >= m and y0 >= m and x1 <= view.width - 1 - m and y1 <= view.height - 1 - m:
             return
         ray = view.pixel_to_ray(self.b)
@@ -317,16 +461,116 @@ class TemplateTracker:
         self.lut = lut
         self.transfers += 1
 
+    # ------------------------------------------------------------ wide search
+    def _wide_search(self, image, stamp_s, bands, t0) -> TrackState:
+        """Search every 20 deg sector of azimuth for the template (vehicle stopped)."""
+        p = self.params
+        if self._wide is None:
+            self._wide = {"since": stamp_s, "sectors": self._sector_maps()}
+        w = self._wide
+        if bands is None and p.suppress_blooming:
+            bands = find_bloomed_columns(image)
+        if bands and isinstance(self.camera, UnifiedCamera):
+            image = suppress_blooming(image, self.camera.cx, self.camera.cy, None, bands)
+        best = (-1.0, None)
+        for sector in w["sectors"]:
+            win = cv2.remap(
+                image,
+                sector["map_x"],
+                sector["map_y"],
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+            ).astype(np.float32)
+            score = cv2.matchTemplate(win, self.T_u8, cv2.TM_CCOEFF_NORMED)
+            _, rho, _, loc = cv2.minMaxLoc(score)
+            if rho > best[0]:
+                best = (rho, (sector, loc))
+        rho, hit = best
+        if hit is not None and rho >= p.min_correlation:
+            sector, loc = hit
+            nx, ny = self.n
+            s, view = sector["scale"], sector["view"]
+            cx = (loc[0] + (nx - 1) / 2 - (sector["size"][0] - 1) / 2) * s + (view.width - 1) / 2
+            cy = (loc[1] + (ny - 1) / 2 - (sector["size"][1] - 1) / 2) * s + (view.height - 1) / 2
+            ray = view.pixel_to_ray(np.array([cx, cy]))
+            lut = (
+                self.bank.nearest(ray)
+                if self.bank is not None
+                else ViewLUT.build(
+                    self.camera,
+                    VirtualView(
+                        *map(float, ray_to_direction(ray)), view.width, view.height, view.f
+                    ),
+                )
+            )
+            A_old = self.A
+            self.A = np.eye(2) * s
+            self.D = np.linalg.inv(self.A) @ A_old @ self.D
+            self.lut = lut
+            self.b = lut.view.ray_to_pixel(ray)
+            az, el = ray_to_direction(ray)
+            self.kf = DirectionFilter(float(az), float(el), stamp_s)
+            self._last_good_s = stamp_s
+            self._last_residual = (self.params.max_residual / 2, stamp_s)
+            self.status = TRACKING
+            self._wide = None
+            status = TRACKING
+        else:
+            status = LOST if stamp_s - w["since"] > p.wide_search_for_s else WIDE_SEARCH
+            self.status = status
+        self.state = self._state(
+            status, stamp_s, math.inf, float(rho), time.perf_counter() - t0, self._window_box()
+        )
+        return self.state
+
+    def _sector_maps(self) -> list[dict]:
+        """Lookup tables of one small window per sector, sampled at the template's scale."""
+        p = self.params
+        view = self.lut.view
+        s = math.sqrt(abs(float(np.linalg.det(self.A))))
+        az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
+        half_sector = math.radians(p.wide_sector_deg) / 2
+        nx, ny = self.n
+        w = int(math.ceil(2 * view.f * math.tan(half_sector) / s)) + nx + 2
+        h = ny + 2 * self._search_samples(s) + 2
+        sectors = []
+        k = int(round(360 / p.wide_sector_deg))
+        for i in range(k):
+            v = VirtualView(
+                float(az0 + i * math.radians(p.wide_sector_deg)),
+                float(np.clip(el0, -1.4, 1.4)),
+                view.width,
+                view.height,
+                view.f,
+            )
+            jj, ii = np.mgrid[0:h, 0:w].astype(np.float64)
+            px = np.stack(
+                [
+                    (ii - (w - 1) / 2) * s + (v.width - 1) / 2,
+                    (jj - (h - 1) / 2) * s + (v.height - 1) / 2,
+                ],
+                axis=-1,
+            )
+            mx, my = lookup_maps(self.camera, v.pixel_to_ray(px))
+            sectors.append({"view": v, "map_x": mx, "map_y": my, "scale": s, "size": (w, h)})
+        return sectors
+
     # ----------------------------------------------------------------- state
     def _state(
-        self, status: str, stamp_s: float, residual: float, rho: float, dt: float, box
+        self,
+        status: str,
+        stamp_s: float,
+        residual: float,
+        rho: float,
+        dt: float,
+        box,
+        phases=(0.0, 0.0, 0.0),
     ) -> TrackState:
         view = self.lut.view
         corners = self.designated_corners()
         rays = view.pixel_to_ray(corners)
         caz, cel = ray_to_direction(rays)
-        centre = view.pixel_to_ray(self.b)
-        az, el = ray_to_direction(centre)
+        az, el = ray_to_direction(view.pixel_to_ray(self.b))
         mids = view.pixel_to_ray((corners + np.roll(corners, -1, axis=0)) / 2)  # T, R, B, L
         across = max(float(angle_between(mids[1], mids[3])), float(angle_between(mids[0], mids[2])))
         size = (
@@ -347,7 +591,21 @@ class TemplateTracker:
             size,
             across,
             dt,
+            tuple(phases),
         )
+
+
+class TrackerGroup:
+    """Several templates tracked in the same frames, sharing the frame's blooming work."""
+
+    def __init__(self, trackers: list[TemplateTracker]) -> None:
+        self.trackers = trackers
+
+    def update(
+        self, image: np.ndarray, stamp_s: float, yaw_rate_rad_s: float | None = None
+    ) -> list[TrackState]:
+        bands = find_bloomed_columns(image)
+        return [t.update(image, stamp_s, yaw_rate_rad_s, bands) for t in self.trackers]
 
 
 def _clearance(box, view: VirtualView) -> float:

@@ -40,13 +40,21 @@ def servo_command(
     last_tracked_s: float,
     now_s: float,
     params: ServoParams = ServoParams(),
+    previous: VelocityCommand = STOP,
 ) -> ServoOutput:
-    """One servo step. Angles in radians; azimuth error is the target's azimuth itself."""
+    """One servo step. Angles in radians; azimuth error is the target's azimuth itself.
+
+    While the tracker recovers (up to lost_stop_s) the vehicle keeps its way at no more
+    than half the speed limit and without turning, as the paper's robot did; after that it
+    stops while the tracker searches all around, and the mode ends when the tracker gives up.
+    """
+    if track.status == "lost":
+        return ServoOutput(STOP, "target lost", True)
     if not track.tracking:
-        if now_s - last_tracked_s > params.lost_stop_s or track.status == "lost":
-            return ServoOutput(STOP, "target lost", True)
-        # recovering: hold still in yaw and creep at most, the tracker is searching
-        return ServoOutput(STOP, "searching", False)
+        if now_s - last_tracked_s > params.lost_stop_s or track.status == "wide search":
+            return ServoOutput(STOP, "target lost: searching (stopped)", False)
+        fwd = max(0.0, min(previous.forward_m_s, 0.5 * speed_limit_m_s))
+        return ServoOutput(VelocityCommand(forward_m_s=fwd), "recovering", False)
     rng = telemetry.range_ahead_m if telemetry is not None else None
     if (
         rng is not None

@@ -137,10 +137,23 @@ def test_bad_world_and_scenario_files(tmp_path):
 def test_camera_mount_moves_the_rendered_viewpoint(tmp_path):
     import json
 
-    (tmp_path / "m.json").write_text(json.dumps({
-        "world": "street.json", "camera_mount": {"yaw_deg": 90.0},
-        "camera": {"model": "pinhole", "fx": 200, "fy": 200, "cx": 159.5, "cy": 119.5,
-                   "width": 320, "height": 240}}))
+    (tmp_path / "m.json").write_text(
+        json.dumps(
+            {
+                "world": "street.json",
+                "camera_mount": {"yaw_deg": 90.0},
+                "camera": {
+                    "model": "pinhole",
+                    "fx": 200,
+                    "fy": 200,
+                    "cx": 159.5,
+                    "cy": 119.5,
+                    "width": 320,
+                    "height": 240,
+                },
+            }
+        )
+    )
     sim = Simulation(load_scenario(tmp_path / "m.json"))
     assert abs(sim.camera_pose().yaw_rad - math.pi / 2) < 1e-9
     assert sim.render().shape == (240, 240 * 4 // 3)
