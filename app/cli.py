@@ -12,6 +12,16 @@ from drivers.errors import OmniteleopError
 DEFAULT_VEHICLE = "sim://skid-steer"
 
 
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError("must be a finite number >= 0")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="omniteleop", description=__doc__)
     p.add_argument(
@@ -26,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
-    p.add_argument("--speed-limit", type=float, default=0.5, help="m/s (default %(default)s)")
+    p.add_argument("--speed-limit", type=_speed, default=0.5, help="m/s (default %(default)s)")
     return p
 
 
@@ -63,10 +73,14 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
         stop.set()
-        loop.join(timeout=2.0)
+        session.emergency_stop("shutdown")
+        loop.join()  # the loop ends after its cycle: never close the vehicle under it
         ui.stop()
     finally:
         vehicle.close()
+    if session.failure is not None:
+        print(f"omniteleop: error: control loop fault: {session.failure!r}", file=sys.stderr)
+        return 1
     return 0
 
 

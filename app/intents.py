@@ -29,7 +29,7 @@ class Resume:
 
 @dataclass(frozen=True)
 class Cancel:
-    pass
+    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -41,14 +41,21 @@ Intent = Designate | EStop | Resume | Cancel | SetSpeedLimit
 
 
 class Inbox:
-    """A small lock-protected queue the control loop drains once per cycle."""
+    """A small lock-protected queue the control loop drains once per cycle.
 
-    def __init__(self, maxlen: int = 256) -> None:
-        self._q: deque = deque(maxlen=maxlen)
+    Nothing is dropped: a new speed limit replaces a pending one (only the latest
+    matters), everything else is kept in order. The E-stop does not wait here at all
+    (Session.emergency_stop).
+    """
+
+    def __init__(self) -> None:
+        self._q: deque = deque()
         self._lock = threading.Lock()
 
     def put(self, intent: Intent) -> None:
         with self._lock:
+            if isinstance(intent, SetSpeedLimit):
+                self._q = deque(i for i in self._q if not isinstance(i, SetSpeedLimit))
             self._q.append(intent)
 
     def drain(self) -> list:

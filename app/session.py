@@ -1,9 +1,10 @@
 """The session: one control loop at the camera rate owns the vehicle.
 
 Each cycle: read a frame, apply the operator's intents, track, compute the mode's
-command, send it (a stop when there is nothing to do, so the driver's deadman stays
-fed only by fresh decisions), publish a snapshot for the UI. The UI never calls the
-vehicle; E-stop latches until a deliberate Resume.
+command, send it (a stop when there is nothing to do), publish a snapshot for the UI.
+The UI never steers the vehicle. The one exception is the E-stop: `emergency_stop()`
+may be called from any thread; it latches, stops the vehicle at once, and the loop
+sends nothing but stops until a deliberate Resume.
 """
 
 from __future__ import annotations
@@ -19,10 +20,12 @@ from app.intents import Cancel, Designate, EStop, Inbox, Resume, SetSpeedLimit
 from app.modes.servo import ServoParams, servo_command
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.camera import CameraSource, Frame
+from drivers.errors import ConfigError
 from tracking.omnicam import ViewBank, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
 from tracking.template import TemplateTracker, TrackerParams, TrackState
 
 MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
+MAX_TRACK_AGE_S = 0.25  # a track older than this is not steered by
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,6 +45,13 @@ class Snapshot:
     notices: tuple[str, ...] = ()  # said during this cycle
 
 
+def check_speed_limit(v: float) -> float:
+    v = float(v)
+    if not math.isfinite(v) or v < 0:
+        raise ConfigError(f"speed limit must be a finite number >= 0 m/s, got {v}")
+    return v
+
+
 class Session:
     def __init__(
         self,
@@ -58,19 +68,34 @@ class Session:
         self.servo_params = servo or ServoParams()
         self.tracker_params = tracker or TrackerParams()
         self.bank = bank if bank is not None else ViewBank(camera.model)
-        self.speed_limit_m_s = min(speed_limit_m_s, vehicle.capabilities.max_forward_m_s)
+        self.speed_limit_m_s = min(
+            check_speed_limit(speed_limit_m_s), vehicle.capabilities.max_forward_m_s
+        )
         self.tracker: TemplateTracker | None = None
         self.track: TrackState | None = None
         self.driving = False
-        self.estopped = False
         self.mode_status = "idle"
         self.last_tracked_s = -math.inf
         self.cycles = 0
+        self.failure: BaseException | None = None
+        self._estop = threading.Event()
+        self._send_lock = threading.Lock()  # E-stop and the loop's send never interleave
         self._snapshot: Snapshot | None = None
         self._snap_lock = threading.Lock()
         self._notices: list[str] = []
-        self.notice_log: list[str] = []  # every notice, for UIs that sample snapshots
+        self._notice_log: list[tuple[int, str]] = []  # (number, text), numbers only grow
+        self._notice_count = 0
         self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
+
+    @property
+    def estopped(self) -> bool:
+        return self._estop.is_set()
+
+    def emergency_stop(self, source: str = "ui") -> None:
+        """Latch the E-stop and stop the vehicle now; safe from any thread."""
+        with self._send_lock:
+            self._estop.set()
+            self.vehicle.stop()
 
     # ------------------------------------------------------------------ loop
     def step(self) -> Snapshot:
@@ -91,21 +116,28 @@ class Session:
         cmd = STOP
         if self.estopped:
             self.mode_status = "E-STOP"
+            self.driving = False
         elif self.driving and self.track is not None:
-            previous = self.sent[-1][1] if self.sent else STOP
-            out = servo_command(
-                self.track,
-                telemetry,
-                self.speed_limit_m_s,
-                self.last_tracked_s,
-                frame.stamp_s,
-                self.servo_params,
-                previous,
-            )
-            cmd, self.mode_status = out.command, out.status
-            if out.done:
-                self.driving = False
-        sent = self.vehicle.send(cmd)
+            if frame.stamp_s - self.track.stamp_s > MAX_TRACK_AGE_S:
+                cmd, self.mode_status = STOP, "stopped: the track is not being updated"
+            else:
+                previous = self.sent[-1][1] if self.sent else STOP
+                out = servo_command(
+                    self.track,
+                    telemetry,
+                    self.speed_limit_m_s,
+                    self.last_tracked_s,
+                    frame.stamp_s,
+                    self.servo_params,
+                    previous,
+                )
+                cmd, self.mode_status = out.command, out.status
+                if out.done:
+                    self.driving = False
+        with self._send_lock:
+            if self.estopped:
+                cmd = STOP
+            sent = self.vehicle.send(cmd)
         self.sent.append((frame.stamp_s, sent))
         if len(self.sent) > 10000:
             del self.sent[:5000]
@@ -129,13 +161,21 @@ class Session:
         return snap
 
     def run(self, stop: threading.Event) -> None:
-        """Run cycles until `stop` is set or the camera ends; always leaves the vehicle stopped."""
+        """Run cycles until `stop` is set or the camera ends; always leaves the vehicle stopped.
+
+        A fault in a cycle latches the E-stop, is kept in `failure`, and ends the loop.
+        """
         try:
             while not stop.is_set():
                 self.step()
         except StopIteration:
             pass
+        except Exception as exc:  # kept for the caller (the CLI exits non-zero)
+            self.failure = exc
+            self.notice(f"control loop stopped by a fault: {exc!r}")
         finally:
+            if self.failure is not None:
+                self._estop.set()
             self.vehicle.stop()
 
     @property
@@ -145,34 +185,48 @@ class Session:
 
     def notice(self, text: str) -> None:
         self._notices.append(text)
-        self.notice_log.append(text)
-        if len(self.notice_log) > 1000:
-            del self.notice_log[:500]  # the UI only reads recent ones
+        self._notice_count += 1
+        self._notice_log.append((self._notice_count, text))
+        if len(self._notice_log) > 1000:
+            del self._notice_log[:500]  # readers keep their own count: trimming loses nothing new
 
-    def notices_since(self, seen: int) -> list[str]:
-        return list(self.notice_log[seen:]) if seen < len(self.notice_log) else []
+    def notices_since(self, seen: int) -> tuple[int, list[str]]:
+        """(newest number, texts numbered above `seen`)."""
+        log = list(self._notice_log)
+        return (log[-1][0] if log else seen), [t for n, t in log if n > seen]
+
+    def stop_driving(self, reason: str) -> None:
+        """Ask the loop to end the current drive (not latched, unlike the E-stop)."""
+        self.inbox.put(Cancel(reason))
 
     # --------------------------------------------------------------- intents
     def _apply(self, intent, frame: Frame) -> None:
         if isinstance(intent, EStop):
-            self.estopped, self.driving = True, False
-            self.vehicle.stop()  # now, not at the end of the cycle
+            self.emergency_stop(intent.source)
         elif isinstance(intent, Resume):
             if self.estopped:
-                self.estopped = False
+                self._estop.clear()
                 self.mode_status = "idle"
                 self.notice("E-STOP released: designate a target to drive")
         elif isinstance(intent, Cancel):
+            if intent.reason:
+                self.notice(f"stopped: {intent.reason}")
             self.driving, self.tracker, self.track = False, None, None
             self.mode_status = "idle"
         elif isinstance(intent, SetSpeedLimit):
-            v = float(intent.speed_m_s)
-            if math.isfinite(v) and v >= 0:
-                self.speed_limit_m_s = min(v, self.vehicle.capabilities.max_forward_m_s)
+            try:
+                v = check_speed_limit(intent.speed_m_s)
+            except ConfigError as exc:
+                self.notice(f"speed limit ignored: {exc}")
+                return
+            self.speed_limit_m_s = min(v, self.vehicle.capabilities.max_forward_m_s)
         elif isinstance(intent, Designate):
             try:
                 self._designate(intent, frame)
             except ValueError as exc:
+                if self.driving:  # never keep driving to an old target after a failed one
+                    self.driving, self.tracker, self.track = False, None, None
+                    self.mode_status = "idle"
                 self.notice(f"designation ignored: {exc}")
 
     def _designate(self, intent: Designate, frame: Frame) -> None:

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import viser
 
-from app.intents import Cancel, Designate, EStop, Resume, SetSpeedLimit
+from app.intents import Cancel, Designate, Resume, SetSpeedLimit
 from app.session import Session, Snapshot
 from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
 
@@ -132,6 +132,8 @@ class OperatorUI:
         self._current_lut: ViewLUT = self.default_lut
         self.frames_shown = 0
         self._notices_seen = 0
+        self.errors = 0
+        self.last_error = ""
         self._build()
         self._thread = threading.Thread(target=self._loop, name="ui", daemon=True)
 
@@ -186,12 +188,18 @@ class OperatorUI:
         self.help = s.gui.add_markdown(
             "Drag a box around a target on the panorama or the view to drive to it."
         )
-        self.estop.on_click(lambda _: self.session.inbox.put(EStop("button")))
+        # the E-stop does not queue: it latches and stops the vehicle from this thread
+        self.estop.on_click(lambda _: self.session.emergency_stop("button"))
         self.resume.on_click(lambda _: self.session.inbox.put(Resume()))
         self.cancel.on_click(lambda _: self.session.inbox.put(Cancel()))
         self.speed.on_update(lambda _: self.session.inbox.put(SetSpeedLimit(self.speed.value)))
         s.scene.on_rect_select()(self._on_rect)
         s.on_client_connect(self._on_connect)
+        s.on_client_disconnect(self._on_disconnect)
+
+    def _on_disconnect(self, client) -> None:
+        if not self.server.get_clients():  # nobody watching: no driving
+            self.session.stop_driving("the last operator page closed")
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         def snap_back(cam) -> None:  # the page is a 2D console: keep the camera still
@@ -254,15 +262,20 @@ class OperatorUI:
 
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz
-        while not self._stop.is_set():
-            t0 = time.monotonic()
-            snap = self.session.snapshot
-            if snap is not None:
-                try:
-                    self.draw(snap)
-                except Exception as exc:  # a drawing fault must never touch the vehicle
-                    self.status.content = f"UI error: {exc}"
-            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+        try:
+            while not self._stop.is_set():
+                t0 = time.monotonic()
+                snap = self.session.snapshot
+                if snap is not None:
+                    try:
+                        self.draw(snap)
+                    except Exception as exc:  # a drawing fault must never touch the vehicle
+                        self.errors += 1
+                        self.last_error = repr(exc)
+                self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+        except BaseException:
+            self.session.emergency_stop("ui thread died")  # no operator view: no motion
+            raise
 
     def draw(self, snap: Snapshot) -> None:
         track = snap.track
@@ -293,9 +306,11 @@ class OperatorUI:
                 f" tracker {track.time_s * 1000:.1f} ms"
             )
         self.status.content = "  \n".join(lines)
-        for n in self.session.notices_since(self._notices_seen):
+        self._notices_seen, texts = self.session.notices_since(self._notices_seen)
+        for n in texts:
             self._tell(n)
-            self._notices_seen += 1
+        if self.errors:
+            self.status.content += f"  \nUI errors: {self.errors} (last: {self.last_error})"
 
     def stop(self) -> None:
         self._stop.set()

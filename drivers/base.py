@@ -89,18 +89,20 @@ class Vehicle(abc.ABC):
 
     def send(self, cmd: VelocityCommand) -> VelocityCommand:
         """Send a setpoint, clamped to the vehicle's limits; returns what was sent."""
-        if self._closed:
-            from drivers.errors import VehicleError
-
-            raise VehicleError("vehicle is closed")
         sent = self.capabilities.clamp(cmd)
-        self._send(sent)
+        with self._lock:  # never after close()'s final stop
+            if self._closed:
+                from drivers.errors import VehicleError
+
+                raise VehicleError("vehicle is closed")
+            self._send(sent)
         return sent
 
     def stop(self) -> None:
         """Command zero velocity now."""
-        if not self._closed:
-            self._send(STOP)
+        with self._lock:
+            if not self._closed:
+                self._send(STOP)
 
     @abc.abstractmethod
     def _send(self, cmd: VelocityCommand) -> None: ...

@@ -56,5 +56,7 @@ def open_vehicle(url: str, **options) -> Vehicle:
     where = (parts.netloc + parts.path).strip("/")
     try:
         return func(where, **query)
-    except TypeError as exc:
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
         raise ConfigError(f"bad option for {parts.scheme}:// in {url!r}: {exc}") from exc

@@ -71,7 +71,7 @@ def score_rows(seq: Sequence, rows: list[dict]) -> Scores:
     tracking = np.zeros(n, bool)
     centre = np.full((n, 2), np.nan)
     corners = np.full((n, 4, 2), np.nan)
-    tms = np.zeros(n)
+    tms = np.full(n, np.nan)  # a missing row has no time
     for k, f in enumerate(frames):
         r = by_frame.get(int(f))
         if r is None:

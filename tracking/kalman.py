@@ -69,6 +69,13 @@ class DirectionFilter:
             kf.update(np.array([az, elevation_rad]))
         self.updates += 1
 
+    def miss(self) -> None:
+        """No measurement this frame: stop extrapolating a rate nothing confirms any more."""
+        kf = self.kf
+        kf.x[2:] = 0.0
+        kf.P[2:, 2:] = np.eye(2) * max(kf.P[2, 2], 1.0)
+        kf.P[:2, 2:] = kf.P[2:, :2] = 0.0
+
     @property
     def direction(self) -> tuple[float, float]:
         return float(wrap_angle(self.kf.x[0])), float(self.kf.x[1])

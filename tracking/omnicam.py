@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import cv2
@@ -82,6 +83,14 @@ def _normalise(r: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ camera models
+def _check_fields(obj, positive: tuple[str, ...], finite: tuple[str, ...] = ("cx", "cy")) -> None:
+    for n in positive + finite:
+        v = getattr(obj, n)
+        if not math.isfinite(v) or (n in positive and v <= 0):
+            kind = "finite positive number" if n in positive else "finite number"
+            raise ValueError(f"camera {n} must be a {kind}, got {v}")
+
+
 @dataclass(frozen=True)
 class UnifiedCamera:
     """Unified sphere model of a central catadioptric camera (xi = 1: paraboloid).
@@ -100,10 +109,9 @@ class UnifiedCamera:
     max_elevation_rad: float = math.radians(35.0)
 
     def __post_init__(self) -> None:
+        _check_fields(self, ("gamma", "width", "height"))
         if not (0.0 < self.xi <= 1.0):
             raise ValueError(f"xi must be in (0, 1], got {self.xi}")
-        if self.gamma <= 0 or self.width <= 0 or self.height <= 0:
-            raise ValueError("gamma, width and height must be positive")
         if not self.min_elevation_rad < self.max_elevation_rad:
             raise ValueError("min_elevation must be below max_elevation")
 
@@ -181,6 +189,9 @@ class PinholeCamera:
     cy: float
     width: int
     height: int
+
+    def __post_init__(self) -> None:
+        _check_fields(self, ("fx", "fy", "width", "height"))
 
     def project(self, rays: Any) -> np.ndarray:
         """Pixels (..., 2) of rays (..., 3); NaN for rays not in front of the camera."""
@@ -283,7 +294,7 @@ class VirtualView:
         if abs(self.altitude_rad) >= math.pi / 2:
             raise ValueError("view altitude must be within (-90, 90) degrees")
 
-    @property
+    @cached_property
     def rotation(self) -> np.ndarray:
         """R (3, 3), vehicle -> view: rows r (right), d (down), c (forward)."""
         a, e = self.azimuth_rad, self.altitude_rad
@@ -292,7 +303,7 @@ class VirtualView:
         d = np.cross(c, r)
         return np.stack([r, d, c])
 
-    @property
+    @cached_property
     def K(self) -> np.ndarray:
         return np.array(
             [

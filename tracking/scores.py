@@ -73,7 +73,8 @@ def score(
                 (j for j in range(i, n) if tracking[j] and corner_err[j] <= SUCCESS_T_DEG), None
             )
             recovery.append(None if hit is None else float(time_s[hit] - time_s[i]))
-    tm = time_ms[1:] if n > 1 else time_ms
+    tm = time_ms[1:]  # the init frame's time is left out
+    tm = tm[np.isfinite(tm)]
     return Scores(
         frames=n,
         visible_frames=nv,

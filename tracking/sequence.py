@@ -117,6 +117,14 @@ def load_sequence(path: str | Path) -> Sequence:
         if f.stem != f"{i:06d}":
             raise SequenceError(f"{root / 'frames'}: expected {i:06d}.png, found {f.name}")
     truth = _read_truth(root / "groundtruth.csv")
+    if len(truth.frame) != len(frames) or not np.array_equal(truth.frame, np.arange(len(frames))):
+        raise SequenceError(
+            f"{root / 'groundtruth.csv'}: needs one row per frame, frames 0.."
+            f"{len(frames) - 1} in order ({len(frames)} frames, "
+            f"{len(truth.frame)} rows)"
+        )
+    if np.any(np.diff(truth.time_s) <= 0):
+        raise SequenceError(f"{root / 'groundtruth.csv'}: time_s must increase frame by frame")
     if not 0 <= init.frame < len(frames):
         raise SequenceError(
             f"{root / 'init.json'}: frame {init.frame} is not among the {len(frames)} frames"
@@ -141,6 +149,9 @@ def _read_truth(path: Path) -> GroundTruth:
         a = np.array([[float(r[c]) for c in GT_COLUMNS] for r in rows])
     except (TypeError, ValueError) as exc:
         raise SequenceError(f"{path}: a value is not a number ({exc})") from exc
+    if not np.all(np.isfinite(a)):
+        bad = int(np.argwhere(~np.isfinite(a))[0, 0])
+        raise SequenceError(f"{path}: row {bad + 1} holds a value that is not finite")
     return GroundTruth(
         a[:, 0].astype(int),
         a[:, 1],

@@ -37,7 +37,6 @@ from tracking.omnicam import (
     ViewBank,
     ViewLUT,
     VirtualView,
-    angle_between,
     apply_homography,
     direction_to_ray,
     lookup_maps,
@@ -159,7 +158,7 @@ class TemplateTracker:
         self.b = np.array([x + w / 2, y + h / 2])
         image = self._debloomed(image, None, self._disc_rows(self._window_rect(2)))
         roi, origin = self._roi(image, pad=2)
-        self._cut_template(roi, origin)
+        self._cut_template(_lowpass(roi, scale), origin)
         self.first_size = self._designated_size()
         self.size_history = [SizeEvent(stamp_s, *self.first_size, "start")]
         self._last_good_s = stamp_s
@@ -176,10 +175,10 @@ class TemplateTracker:
         nx, ny = self.n
         # template with a one-sample border, for central-difference gradients
         T = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
-        Tn = (T - T.mean()) / max(T.std(), 1e-6)
+        core = T[1:-1, 1:-1]
+        Tn = (T - core.mean()) / max(core.std(), 1e-6)  # normalised as the core is
         gx = (Tn[1:-1, 2:] - Tn[1:-1, :-2]) / 2
         gy = (Tn[2:, 1:-1] - Tn[:-2, 1:-1]) / 2
-        core = T[1:-1, 1:-1]
         xs, ys = self._grid()
         sd = np.stack([gx * xs, gy * xs, gx * ys, gy * ys, gx, gy], axis=-1).reshape(-1, 6)
         Hm = sd.T @ sd
@@ -232,9 +231,8 @@ class TemplateTracker:
         R = self._search_samples(scale, radius)
         rect = self._window_rect(R + 2)
         image = self._debloomed(image, bands, self._disc_rows(rect))
-        roi, origin = self._roi(image, pad=R + 2)
-        if scale > 1.5:  # sampling sparser than the view's pixels: low-pass first
-            roi = cv2.GaussianBlur(roi, (0, 0), 0.5 * scale)
+        raw, origin = self._roi(image, pad=R + 2)
+        roi = _lowpass(raw, scale)
         t1 = time.perf_counter()
         nx, ny = self.n
         window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
@@ -253,10 +251,14 @@ class TemplateTracker:
             self._last_residual = (residual, stamp_s)
             status = TRACKING
             az, el = ray_to_direction(self.lut.view.pixel_to_ray(self.b))
-            self.kf.update(float(az), float(el))
-            self._maybe_recut(roi, origin, stamp_s)
+            if self.status == TRACKING:
+                self.kf.update(float(az), float(el))
+            else:  # re-acquired: the jump since the last fix is no rate, start the filter again
+                self.kf = DirectionFilter(float(az), float(el), stamp_s)
+            self._maybe_recut(raw, origin, stamp_s)
         else:
             self.A, self.b = A0, b0
+            self.kf.miss()
             status = RECOVERING
             if stamp_s - self._last_good_s > p.recover_for_s:
                 status = WIDE_SEARCH
@@ -332,7 +334,7 @@ class TemplateTracker:
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
         try:
-            self._cut_template(roi, origin)
+            self._cut_template(_lowpass(roi, self.ref_scale), origin)
         except ValueError:
             self.A = A_old  # keep the old template rather than a blank one
             self.cut_size = (sx, sy)
@@ -568,15 +570,18 @@ class TemplateTracker:
     ) -> TrackState:
         view = self.lut.view
         corners = self.designated_corners()
-        rays = view.pixel_to_ray(corners)
-        caz, cel = ray_to_direction(rays)
-        az, el = ray_to_direction(view.pixel_to_ray(self.b))
-        mids = view.pixel_to_ray((corners + np.roll(corners, -1, axis=0)) / 2)  # T, R, B, L
-        across = max(float(angle_between(mids[1], mids[3])), float(angle_between(mids[0], mids[2])))
+        mids = (corners + np.roll(corners, -1, axis=0)) / 2  # top, right, bottom, left
+        rays = view.pixel_to_ray(np.vstack([corners, self.b[None], mids]))  # one call
+        az, el = ray_to_direction(rays)
+        m = rays[5:]
+        # the larger of the angles across (left-right, top-bottom): the smaller cosine
+        across = float(np.arccos(np.clip(min(m[1] @ m[3], m[0] @ m[2]), -1.0, 1.0)))
         size = (
-            float(np.linalg.norm(corners[1] - corners[0])),
-            float(np.linalg.norm(corners[3] - corners[0])),
+            float(np.hypot(*(corners[1] - corners[0]))),
+            float(np.hypot(*(corners[3] - corners[0]))),
         )
+        caz, cel = az[:4], el[:4]
+        az, el = az[4], el[4]
         return TrackState(
             status,
             stamp_s,
@@ -606,6 +611,15 @@ class TrackerGroup:
     ) -> list[TrackState]:
         bands = find_bloomed_columns(image)
         return [t.update(image, stamp_s, yaw_rate_rad_s, bands) for t in self.trackers]
+
+
+def _lowpass(roi: np.ndarray, scale: float) -> np.ndarray:
+    """Blur before sampling sparser than the view's pixels (scale: view px per sample).
+
+    Template cuts and searches go through the same filter, so they always match."""
+    if scale <= 1.5:
+        return roi
+    return cv2.GaussianBlur(roi, (0, 0), 0.5 * scale)
 
 
 def _clearance(box, view: VirtualView) -> float:

@@ -65,12 +65,13 @@ def record(
                 if cmd is not None:
                     sim.set_command(cmd)
                 sim.step()
-            az, el, rng = sim.direction_of(points)
+            now = points + sim.world.offset_of(target, sim.t_s)  # a moving target carries them
+            az, el, rng = sim.direction_of(now)
             deg = np.degrees(np.stack([az, el], axis=-1))
             writer.add(
                 sim.render(),
                 sim.t_s,
-                sim.visible(points[0]),
+                sim.visible(now[0]),
                 deg[0],
                 float(rng[0]),
                 deg[1:],

@@ -125,14 +125,18 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 )
             )
         gains = np.array(data.get("lighting", []), dtype=np.float64).reshape(-1, 2)
+        rate = float(data.get("rate_hz", 15.0))
+        duration = float(data.get("duration_s", 20.0))
+        if not (0 < rate <= 1000 and 0 < duration < 1e6):
+            raise WorldError(f"scenario {p}: rate_hz and duration_s must be positive")
         return Scenario(
             name=str(data.get("name", p.stem)),
             world=world,
             camera=camera,
             start_xy_m=(float(start.get("x_m", 0.0)), float(start.get("y_m", 0.0))),
             start_yaw_rad=math.radians(float(start.get("yaw_deg", 0.0))),
-            rate_hz=float(data.get("rate_hz", 15.0)),
-            duration_s=float(data.get("duration_s", 20.0)),
+            rate_hz=rate,
+            duration_s=duration,
             target=data.get("target"),
             script=tuple(script),
             gain_keys=gains,
@@ -143,5 +147,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         )
     except WorldError:
         raise
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise WorldError(f"scenario {p}: missing or bad field: {exc}") from exc

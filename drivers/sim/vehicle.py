@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 from drivers.base import Capabilities, Telemetry, Vehicle, VelocityCommand
@@ -85,11 +86,18 @@ def open_sim(
     command_timeout_s: float | str = 0.5,
     seed: int | str = 0,
 ) -> SimVehicle:
-    from drivers.errors import VehicleNotAvailableError
+    from drivers.errors import ConfigError, VehicleNotAvailableError
 
     if kind != "skid-steer":
         raise VehicleNotAvailableError(
             f"sim://{kind}: unknown simulated vehicle (available: sim://skid-steer)"
         )
     rt = realtime if isinstance(realtime, bool) else str(realtime).lower() in ("1", "true", "yes")
-    return SimVehicle(scenario, rt, float(command_timeout_s), int(seed))
+    try:
+        timeout = float(command_timeout_s)
+        seed_i = int(seed)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"sim://{kind}: bad option: {exc}") from exc
+    if not math.isfinite(timeout) or not 0 < timeout <= 5.0:
+        raise ConfigError(f"sim://{kind}: command_timeout_s must be in (0, 5] s, got {timeout}")
+    return SimVehicle(scenario, rt, timeout, seed_i)

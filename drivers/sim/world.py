@@ -66,6 +66,7 @@ class Surface:
     texture: Texture
     px_per_m: float | None = None
     brightness: float = 1.0
+    group: str = ""  # surfaces of one group move together (a box and its posters)
 
     @property
     def normal(self) -> np.ndarray:
@@ -196,9 +197,14 @@ class World:
             return list(self.surfaces)
         out = []
         for s in self.surfaces:
-            path = self.moving.get(s.name.split("/")[0])
+            path = self.moving.get(s.group)
             out.append(s.moved(path.offset(t_s)) if path is not None else s)
         return out
+
+    def offset_of(self, surface: Surface, t_s: float) -> np.ndarray:
+        """How far a surface has moved from its place at t = 0 (m, world)."""
+        path = self.moving.get(surface.group)
+        return np.zeros(3) if path is None else path.offset(t_s) - path.offset(0.0)
 
     def surface(self, name: str) -> Surface:
         for s in self.surfaces:
@@ -235,6 +241,26 @@ def _vec(d: dict, key: str, n: int, where: str) -> np.ndarray:
         raise WorldError(f"{where}: missing or bad {key!r}") from exc
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise WorldError(f"{where}: {key!r} must be {n} finite numbers")
+    return v
+
+
+def _obj(v, where: str) -> dict:
+    if not isinstance(v, dict):
+        raise WorldError(f"{where} must be a JSON object, got {type(v).__name__}")
+    return v
+
+
+def _list(d: dict, key: str, where: str) -> list:
+    v = d.get(key, [])
+    if not isinstance(v, list):
+        raise WorldError(f"{where}: {key!r} must be a list")
+    return v
+
+
+def _pos(d: dict, key: str, where: str, default: float | None = None) -> float:
+    v = _num(d, key, where, default)
+    if v <= 0:
+        raise WorldError(f"{where}: {key!r} must be positive, got {v}")
     return v
 
 
@@ -309,7 +335,7 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
             textures[name] = Texture.load(name)
         return textures[name]
 
-    g = data.get("ground", {})
+    g = _obj(data.get("ground", {}), f"{where} ground")
     ground = Surface(
         "ground",
         np.zeros(3),
@@ -318,20 +344,21 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         math.inf,
         math.inf,
         tex(g.get("texture", "gravel.png")),
-        _num(g, "px_per_m", where + " ground", 128.0),
+        _pos(g, "px_per_m", where + " ground", 128.0),
     )
     surfaces: list[Surface] = []
     moving: dict[str, MovingPath] = {}
     boxes: dict[str, tuple] = {}
-    for i, b in enumerate(data.get("boxes", [])):
+    for i, b in enumerate(_list(data, "boxes", where)):
         w = f"{where} boxes[{i}]"
+        _obj(b, w)
         name = str(b.get("name", f"box{i}"))
         ctr, size = _vec(b, "center", 2, w), _vec(b, "size", 3, w)
         if np.any(size <= 0):
             raise WorldError(f"{w}: size must be positive")
         yaw = math.radians(_num(b, "yaw_deg", w, 0.0))
         t = tex(str(b.get("texture", "brick.png")))
-        ppm = b.get("px_per_m", 128.0)
+        ppm = None if b.get("px_per_m", 128.0) is None else _pos(b, "px_per_m", w, 128.0)
         surfaces += box_surfaces(
             name,
             ctr,
@@ -352,8 +379,9 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
             if len(times) < 2 or np.any(np.diff(times) <= 0):
                 raise WorldError(f"{w}: path needs >= 2 points with increasing t_s")
             moving[name] = MovingPath(times, offs)
-    for i, p in enumerate(data.get("posters", [])):
+    for i, p in enumerate(_list(data, "posters", where)):
         w = f"{where} posters[{i}]"
+        _obj(p, w)
         on = p.get("on")
         if on not in boxes:
             raise WorldError(f"{w}: 'on' must name a box, got {on!r}")
@@ -361,7 +389,7 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         wall = next((s for s in surfaces if s.name == f"{on}/{face}"), None)
         if wall is None or face == "top":
             raise WorldError(f"{w}: box {on!r} has no wall {face!r}")
-        pw, ph = _num(p, "width_m", w), _num(p, "height_m", w)
+        pw, ph = _pos(p, "width_m", w), _pos(p, "height_m", w)
         along = _num(p, "offset_m", w, 0.0) + wall.width_m / 2 - pw / 2
         low = _num(p, "center_height_m", w) - ph / 2
         origin = wall.point(along, low) + 0.02 * wall.normal  # proud of the wall
@@ -379,8 +407,9 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
             )
         )
     terrain = []
-    for i, f in enumerate(data.get("terrain", [])):
+    for i, f in enumerate(_list(data, "terrain", where)):
         w = f"{where} terrain[{i}]"
+        _obj(f, w)
         kind = f.get("kind")
         if kind not in ("washboard", "log", "curb"):
             raise WorldError(f"{w}: kind must be washboard, log or curb")
@@ -388,10 +417,12 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
             kind,
             _vec(f, "p0", 2, w),
             _vec(f, "p1", 2, w),
-            _num(f, "size_m", w),
+            _pos(f, "size_m", w),
             _num(f, "width_m", w, 0.0),
-            _num(f, "wavelength_m", w, 0.5),
+            _pos(f, "wavelength_m", w, 0.5),
         )
+        if np.linalg.norm(feat.p1 - feat.p0) < 1e-6:
+            raise WorldError(f"{w}: p0 and p1 must differ")
         terrain.append(feat)
         if kind == "log":  # the log is also something the camera sees
             mid = (feat.p0 + feat.p1) / 2
