@@ -33,6 +33,7 @@ class DirectionFilter:
         self.kf.P = np.diag([measurement_std_rad**2] * 2 + [1.0, 1.0])
         self.accel_var = accel_std_rad_s2**2
         self.stamp_s = stamp_s
+        self._dt = -1.0
         self.updates = 1
         self._first = (azimuth_rad, elevation_rad, stamp_s)
 

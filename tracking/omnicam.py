@@ -326,6 +326,28 @@ class VirtualView:
         )
         return _normalise(cam @ self.rotation)
 
+    def pixel_to_direction_fast(self, px: float, py: float) -> tuple[float, float]:
+        """(azimuth, elevation) of one view pixel; no input checks (the per-frame path)."""
+        R = self.rotation
+        x, y = px - (self.width - 1) / 2.0, py - (self.height - 1) / 2.0
+        vx = x * R[0, 0] + y * R[1, 0] + self.f * R[2, 0]
+        vy = x * R[0, 1] + y * R[1, 1] + self.f * R[2, 1]
+        vz = x * R[0, 2] + y * R[1, 2] + self.f * R[2, 2]
+        return math.atan2(vy, vx), math.atan2(vz, math.hypot(vx, vy))
+
+    def direction_to_pixel_fast(self, azimuth_rad: float, elevation_rad: float):
+        """View pixel (px, py) of one direction, or None behind the view; no input checks."""
+        ce = math.cos(elevation_rad)
+        r = (ce * math.cos(azimuth_rad), ce * math.sin(azimuth_rad), math.sin(elevation_rad))
+        R = self.rotation
+        cx = R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2]
+        cy = R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2]
+        cz = R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]
+        if cz <= 1e-12:
+            return None
+        return (self.f * cx / cz + (self.width - 1) / 2.0,
+                self.f * cy / cz + (self.height - 1) / 2.0)
+
     def ray_to_pixel(self, rays: Any) -> np.ndarray:
         """View pixels (..., 2) of rays (..., 3); NaN for rays behind the view."""
         cam = _check_rays(rays) @ self.rotation.T

@@ -38,7 +38,6 @@ from tracking.omnicam import (
     ViewLUT,
     VirtualView,
     apply_homography,
-    direction_to_ray,
     lookup_maps,
     ray_to_direction,
     view_transfer_homography,
@@ -101,24 +100,24 @@ class SizeEvent:
     event: str  # "start", "grew", "shrank", "shape", "sample"
 
 
-def _affine3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    M = np.eye(3)
-    M[:2, :2], M[:2, 2] = A, b
-    return M
-
-
 def affine_shape(A: np.ndarray) -> tuple[float, float, float, float]:
     """(rotation rad, x scale, y scale, skew) of A = R(rotation) [[sx, skew*sy], [0, sy]]."""
-    Q, Rm = np.linalg.qr(A)
-    sgn = np.sign(np.diag(Rm))
-    sgn[sgn == 0] = 1.0
-    Q, Rm = Q * sgn, (Rm.T * sgn).T
-    return (
-        math.atan2(Q[1, 0], Q[0, 0]),
-        float(Rm[0, 0]),
-        float(Rm[1, 1]),
-        float(Rm[0, 1] / Rm[1, 1]),
-    )
+    a, b, c, d = float(A[0, 0]), float(A[0, 1]), float(A[1, 0]), float(A[1, 1])
+    sx = math.hypot(a, c)
+    rot = math.atan2(c, a)
+    co, si = a / sx, c / sx
+    k = co * b + si * d  # first row of R^T A's second column
+    sy = -si * b + co * d
+    return rot, sx, sy, k / sy
+
+
+def _compose_inverse(A: np.ndarray, b: np.ndarray, dp: np.ndarray):
+    """W(A, b) o W(dp)^-1 in closed form (2x2 inverse, no general solver per iteration)."""
+    m00, m01, m10, m11 = 1.0 + dp[0], dp[2], dp[1], 1.0 + dp[3]
+    det = m00 * m11 - m01 * m10
+    inv = np.array([[m11, -m01], [-m10, m00]]) / det
+    t = -inv @ dp[4:6]
+    return A @ inv, A @ t + b
 
 
 class TemplateTracker:
@@ -156,7 +155,7 @@ class TemplateTracker:
         self.D = np.eye(2)  # current template coordinates -> the designated template's
         self.A = np.eye(2) * scale
         self.b = np.array([x + w / 2, y + h / 2])
-        image = self._debloomed(image, None, self._disc_rows(self._window_rect(2)))
+        image = self._debloomed(image, None, self._window_rect(2))
         roi, origin = self._roi(image, pad=2)
         self._cut_template(_lowpass(roi, scale), origin)
         self.first_size = self._designated_size()
@@ -219,9 +218,9 @@ class TemplateTracker:
         p = self.params
         if p.predict:
             az, el = self.kf.predict(stamp_s, yaw_rate_rad_s)
-            pred = self.lut.view.ray_to_pixel(direction_to_ray(az, el))
-            if np.all(np.isfinite(pred)):
-                self.b = pred
+            pred = self.lut.view.direction_to_pixel_fast(az, el)
+            if pred is not None:
+                self.b = np.array(pred)
         if self.status == WIDE_SEARCH:
             return self._wide_search(image, stamp_s, bands, t0)
         self._maybe_transfer()
@@ -230,8 +229,8 @@ class TemplateTracker:
         radius = p.search_radius_px if self.status == TRACKING else p.recovery_radius_px
         R = self._search_samples(scale, radius)
         rect = self._window_rect(R + 2)
-        image = self._debloomed(image, bands, self._disc_rows(rect))
-        raw, origin = self._roi(image, pad=R + 2)
+        image = self._debloomed(image, bands, rect)
+        raw, origin = self._roi_rect(image, rect)
         roi = _lowpass(raw, scale)
         t1 = time.perf_counter()
         nx, ny = self.n
@@ -250,7 +249,7 @@ class TemplateTracker:
             self._last_good_s = stamp_s
             self._last_residual = (residual, stamp_s)
             status = TRACKING
-            az, el = ray_to_direction(self.lut.view.pixel_to_ray(self.b))
+            az, el = self.lut.view.pixel_to_direction_fast(*self.b)
             if self.status == TRACKING:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
@@ -282,9 +281,7 @@ class TemplateTracker:
             if e is None:
                 return math.inf
             dp = self.H_inv @ (self.sdT @ e.reshape(-1))
-            dW = np.array([[1 + dp[0], dp[2], dp[4]], [dp[1], 1 + dp[3], dp[5]], [0, 0, 1]])
-            M = _affine3(self.A, self.b) @ np.linalg.inv(dW)
-            self.A, self.b = M[:2, :2], M[:2, 2]
+            self.A, self.b = _compose_inverse(self.A, self.b, dp)
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
         e = self._error(roi, origin, nx, ny)
@@ -293,10 +290,11 @@ class TemplateTracker:
     def _error(self, roi, origin, nx, ny) -> np.ndarray | None:
         """Variance-normalised warped image minus template; None if the patch is flat."""
         warped = self._sample(roi, origin, nx, ny)
-        std = float(warped.std())
+        mean, std = cv2.meanStdDev(warped)
+        std = float(std[0, 0])
         if std < 1e-6:
             return None
-        return ((warped - warped.mean()) / std - self.T).astype(np.float64)
+        return (warped - np.float32(mean[0, 0])) * np.float32(1.0 / std) - self.T
 
     def _sane(self) -> bool:
         det = float(np.linalg.det(self.A))
@@ -382,28 +380,40 @@ class TemplateTracker:
             return 0, 0, view.width, view.height
         return x0, y0, x1, y1
 
-    def _disc_rows(self, rect) -> tuple[int, int]:
-        """Rows of the camera image that a view rectangle reads."""
+    def _disc_rect(self, rect) -> tuple[int, int, int, int]:
+        """The camera-image rectangle (u0, v0, u1, v1) that a view rectangle reads."""
         x0, y0, x1, y1 = rect
+        mx = self.lut.map_x[y0:y1, x0:x1]
         my = self.lut.map_y[y0:y1, x0:x1]
-        valid = my > -1e3
-        if not valid.any():
-            return 0, 0
-        v = my[valid]
-        return int(v.min()) - 1, int(v.max()) + 2
+        lo_x, hi_x = float(mx.min()), float(mx.max())
+        if lo_x < -1e3:  # part of the window lies outside the mirror
+            valid = mx > -1e3
+            if not valid.any():
+                return 0, 0, 0, 0
+            lo_x, hi_x = float(mx[valid].min()), float(mx[valid].max())
+            my = my[valid]
+        return (int(lo_x) - 1, int(float(my.min())) - 1, int(hi_x) + 2, int(float(my.max())) + 2)
 
-    def _debloomed(self, image, bands, rows):
+    def _debloomed(self, image, bands, rect):
+        """The image with bloomed columns suppressed where the window reads (or itself)."""
         if not self.params.suppress_blooming or not isinstance(self.camera, UnifiedCamera):
             return image
-        if bands is None:
-            bands = find_bloomed_columns(image)
+        u0, v0, u1, v1 = self._disc_rect(rect)
+        if bands is None:  # only the columns this window reads matter
+            u0c, u1c = max(0, u0 - 1), min(image.shape[1], u1 + 1)
+            bands = [Band(b.u0 + u0c, b.u1 + u0c)
+                     for b in find_bloomed_columns(image[:, u0c:u1c])]
+        bands = [b for b in bands if b.u1 > u0 and b.u0 < u1]
         if not bands:
             return image
-        return suppress_blooming(image, self.camera.cx, self.camera.cy, rows, bands)
+        return suppress_blooming(image, self.camera.cx, self.camera.cy, (v0, v1), bands)
 
     def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """The view's pixels around the warped template (+pad samples), as float32."""
-        x0, y0, x1, y1 = self._window_rect(pad)
+        return self._roi_rect(image, self._window_rect(pad))
+
+    def _roi_rect(self, image: np.ndarray, rect) -> tuple[np.ndarray, np.ndarray]:
+        x0, y0, x1, y1 = rect
         roi = self.lut.render_roi(image, x0, y0, x1 - x0, y1 - y0)
         return roi.astype(np.float32), np.array([x0, y0], dtype=np.float64)
 
@@ -571,17 +581,21 @@ class TemplateTracker:
         view = self.lut.view
         corners = self.designated_corners()
         mids = (corners + np.roll(corners, -1, axis=0)) / 2  # top, right, bottom, left
-        rays = view.pixel_to_ray(np.vstack([corners, self.b[None], mids]))  # one call
-        az, el = ray_to_direction(rays)
+        px = np.vstack([corners, self.b[None], mids])
+        # view pixels -> unit rays in the vehicle frame, no checks: the per-frame path
+        cam = np.column_stack([px[:, 0] - (view.width - 1) / 2.0,
+                               px[:, 1] - (view.height - 1) / 2.0, np.full(9, view.f)])
+        rays = cam @ view.rotation
+        rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
+        az_all = np.arctan2(rays[:, 1], rays[:, 0])
+        el_all = np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1]))
         m = rays[5:]
         # the larger of the angles across (left-right, top-bottom): the smaller cosine
-        across = float(np.arccos(np.clip(min(m[1] @ m[3], m[0] @ m[2]), -1.0, 1.0)))
-        size = (
-            float(np.hypot(*(corners[1] - corners[0]))),
-            float(np.hypot(*(corners[3] - corners[0]))),
-        )
-        caz, cel = az[:4], el[:4]
-        az, el = az[4], el[4]
+        across = math.acos(max(-1.0, min(1.0, min(float(m[1] @ m[3]), float(m[0] @ m[2])))))
+        d = np.diff(corners[[0, 1, 0, 3]], axis=0)[[0, 2]]
+        size = (math.hypot(*d[0]), math.hypot(*d[1]))
+        caz, cel = az_all[:4], el_all[:4]
+        az, el = float(az_all[4]), float(el_all[4])
         return TrackState(
             status,
             stamp_s,
