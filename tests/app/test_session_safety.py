@@ -1,0 +1,104 @@
+"""Safety of the control loop: E-stop from any thread, no stale tracks, no bad limits."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from app.intents import Designate, Inbox, SetSpeedLimit
+from app.session import Session
+from drivers import VelocityCommand, open_vehicle
+from drivers.errors import ConfigError, VehicleError
+from tests.conftest import poster_designation
+
+POSTER = "poster-astronaut"
+
+
+def driving_session():
+    vehicle = open_vehicle("sim://skid-steer")
+    session = Session(vehicle, vehicle.camera)
+    session.step()
+    session.inbox.put(Designate(poster_designation(vehicle.sim, POSTER)))
+    for _ in range(20):
+        session.step()
+    assert session.sent[-1][1].forward_m_s > 0
+    return vehicle, session
+
+
+def test_emergency_stop_from_another_thread_is_immediate_and_latched():
+    vehicle, session = driving_session()
+    t = threading.Thread(target=session.emergency_stop, args=("test",))
+    t.start()
+    t.join()
+    assert vehicle.sim.last_command.is_zero  # before the loop even runs again
+    for _ in range(10):
+        session.step()
+        assert session.sent[-1][1].is_zero
+    vehicle.close()
+
+
+def test_estop_survives_a_flood_of_intents():
+    inbox = Inbox()
+    for i in range(1000):
+        inbox.put(SetSpeedLimit(i / 1000))
+    items = inbox.drain()
+    assert len(items) == 1 and items[0].speed_m_s == pytest.approx(0.999)
+
+
+def test_a_track_that_stops_updating_stops_the_vehicle():
+    vehicle, session = driving_session()
+    frozen = session.track
+    session.tracker.update = lambda *a, **k: frozen  # the tracker hangs on one state
+    for _ in range(8):
+        session.step()
+    assert session.sent[-1][1].is_zero
+    assert "not being updated" in session.mode_status
+    vehicle.close()
+
+
+def test_bad_speed_limits_are_refused():
+    vehicle = open_vehicle("sim://skid-steer")
+    for bad in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ConfigError):
+            Session(vehicle, vehicle.camera, speed_limit_m_s=bad)
+    session = Session(vehicle, vehicle.camera)
+    session.inbox.put(SetSpeedLimit(-1.0))
+    snap = session.step()
+    assert session.speed_limit_m_s == 0.5 and any("ignored" in n for n in snap.notices)
+    vehicle.close()
+
+
+@pytest.mark.parametrize("opt", ["command_timeout_s=nan", "command_timeout_s=inf",
+                                 "command_timeout_s=0", "seed=abc"])
+def test_deadman_cannot_be_switched_off(opt):
+    with pytest.raises(ConfigError):
+        open_vehicle(f"sim://skid-steer?{opt}")
+
+
+def test_no_command_after_close():
+    vehicle = open_vehicle("sim://skid-steer")
+    vehicle.close()
+    with pytest.raises(VehicleError):
+        vehicle.send(VelocityCommand(0.5))
+    assert vehicle.sim.last_command.is_zero
+
+
+def test_a_fault_in_the_loop_latches_the_estop():
+    vehicle, session = driving_session()
+
+    def broken(*a, **k):
+        raise RuntimeError("tracker fault")
+
+    session.tracker.update = broken
+    session.run(threading.Event())
+    assert isinstance(session.failure, RuntimeError)
+    assert session.estopped and vehicle.sim.last_command.is_zero
+    vehicle.close()
+
+
+def test_failed_redesignation_stops_the_drive():
+    vehicle, session = driving_session()
+    session.inbox.put(Designate(np.zeros((4, 2))))
+    session.step()
+    assert not session.driving and session.sent[-1][1].is_zero
+    vehicle.close()

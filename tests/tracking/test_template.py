@@ -1,0 +1,214 @@
+"""Each tracker mechanism on a case whose answer is known."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from drivers.sim.world import TEXTURE_DIR
+from tracking.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.kalman import DirectionFilter
+from tracking.omnicam import PinholeCamera, ViewLUT, VirtualView
+from tracking.template import (
+    RECOVERING,
+    TRACKING,
+    WIDE_SEARCH,
+    TemplateTracker,
+    TrackerParams,
+    affine_shape,
+)
+
+W, H = 300, 200
+
+
+def identity_lut() -> ViewLUT:
+    """A view whose lookup table is the identity: the 'camera image' is the view itself."""
+    view = VirtualView(0.0, 0.0, W, H, 175.0)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    cam = PinholeCamera(175.0, 175.0, (W - 1) / 2, (H - 1) / 2, W, H)
+    return ViewLUT(view, cam, u.copy(), v.copy())
+
+
+def scene() -> np.ndarray:
+    tex = cv2.imread(str(TEXTURE_DIR / "poster_astronaut.png"), cv2.IMREAD_GRAYSCALE)
+    return cv2.resize(tex, (W, H), interpolation=cv2.INTER_AREA)
+
+
+def warp_about(img, A, centre, shift):
+    """img warped so that a point p moves to centre + A (p - centre) + shift."""
+    M = np.hstack([A, (np.asarray(centre) + shift - A @ centre)[:, None]])
+    return cv2.warpAffine(img, M, (W, H), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+
+
+def tracker(params=None):
+    lut = identity_lut()
+    t = TemplateTracker(lut.camera, params or TrackerParams(predict=False))
+    return t, lut
+
+
+def test_known_affine_warp_is_recovered_to_5_hundredths_of_a_pixel():
+    img = scene()
+    t, lut = tracker()
+    box = (130.0, 80.0, 40.0, 40.0)
+    t.start(img, lut, box)
+    c = np.array([150.0, 100.0])
+    A = np.array([[1.04, 0.03], [-0.02, 0.97]])
+    shift = np.array([5.3, -3.7])
+    st = t.update(warp_about(img, A, c, shift), 1.0)
+    assert st.status == TRACKING
+    x, y, w, h = box
+    corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+    expected = (corners - c) @ A.T + c + shift
+    assert np.max(np.abs(st.corners_view_px - expected)) < 0.05
+
+
+def test_residual_above_one_is_a_loss():
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    other = img.copy()
+    rng = np.random.default_rng(0)
+    other[60:140, 110:190] = rng.integers(0, 255, (80, 80), dtype=np.uint8)  # target replaced
+    st = t.update(other, 1.0)
+    assert st.status == RECOVERING and (st.residual > 1.0 or st.correlation < 0.8)
+
+
+def test_growth_past_srmax_recuts_at_reference_size_same_centre():
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False, max_growth=0.3))
+    t.start(img, lut, (135, 85, 30, 30))
+    c = np.array([150.0, 100.0])
+    ref = t.A.copy()
+    for k, s in enumerate([1.1, 1.2, 1.36]):
+        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
+        assert st.status == TRACKING
+    assert t.recuts == 1 and t.size_history[-1].event == "grew"
+    assert np.allclose(t.A, ref)  # back to the reference sampling
+    assert np.allclose(t.b, c, atol=0.1)  # centred on the designated point
+    assert st.template_size_px[0] == pytest.approx(30 * 1.36, rel=0.02)  # designated box kept
+    # and back down: shrinking re-cuts too (reversible)
+    for k, s in enumerate([1.2, 1.05, 0.95]):
+        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 10.0 + k)
+    assert t.size_history[-1].event == "shrank" and st.status == TRACKING
+
+
+def test_shape_drift_recuts():
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False, max_rotation_deg=8.0))
+    t.start(img, lut, (130, 80, 40, 40))
+    c = np.array([150.0, 100.0])
+    for k, deg in enumerate([4.0, 8.0, 11.0]):
+        a = math.radians(deg)
+        R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        st = t.update(warp_about(img, R, c, np.zeros(2)), 1.0 + k)
+    assert st.status == TRACKING and t.size_history[-1].event == "shape"
+    rot, *_ = affine_shape(t.A @ t.D)
+    assert abs(math.degrees(rot) - 11.0) < 0.5
+
+
+def test_affine_shape_decomposition():
+    a = 0.3
+    R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    rot, sx, sy, k = affine_shape(R @ np.array([[1.2, 0.1 * 0.8], [0.0, 0.8]]))
+    assert (rot, sx, sy, k) == pytest.approx((0.3, 1.2, 0.8, 0.1))
+
+
+def test_blooming_restored_along_the_right_curve():
+    # an image that is smooth along circles about the centre and linear along radii
+    cx = cy = 319.5
+    v, u = np.mgrid[0:640, 0:640].astype(np.float64)
+    r = np.hypot(u - cx, v - cy)
+    clean = np.clip(40 + 0.6 * r + 15 * np.sin(np.arctan2(v - cy, u - cx) * 3), 0, 255).astype(np.uint8)
+    for col in (300, 480):  # above/below the centre, and to its side
+        bloomed = clean.copy()
+        bloomed[:, col : col + 7] = 255
+        bands = find_bloomed_columns(bloomed)
+        assert bands == [Band(col, col + 7)]
+        fixed = suppress_blooming(bloomed, cx, cy)
+        band = (slice(20, 620), slice(col, col + 7))
+        err = np.abs(fixed[band].astype(int) - clean[band].astype(int))
+        assert np.median(err) <= 2 and np.percentile(err, 95) <= 6, (col, err.max())
+
+
+def test_kalman_predicts_constant_velocity_motion():
+    f = DirectionFilter(0.0, 0.1, 0.0)
+    for k in range(1, 20):
+        t = k * 0.1
+        f.predict(t)
+        f.update(0.2 * t, 0.1 - 0.05 * t)
+    az, el = f.predict(2.1)
+    assert az == pytest.approx(0.42, abs=1e-3) and el == pytest.approx(0.1 - 0.105, abs=1e-3)
+    assert f.rates_rad_s == pytest.approx((0.2, -0.05), abs=1e-3)
+    # the yaw rate input: turning left at 1 rad/s moves the target right by 0.1 rad per 0.1 s
+    g = DirectionFilter(0.5, 0.0, 0.0)
+    assert g.predict(0.1, yaw_rate_rad_s=1.0)[0] == pytest.approx(0.4, abs=1e-9)
+
+
+def test_kalman_wraps_the_azimuth_seam():
+    f = DirectionFilter(math.radians(178), 0.0, 0.0)
+    for k in range(1, 10):
+        f.predict(k * 0.1)
+        a = math.radians(178 + 2 * k)
+        f.update(math.atan2(math.sin(a), math.cos(a)), 0.0)
+    assert math.degrees(f.rates_rad_s[0]) == pytest.approx(20.0, abs=0.5)
+    assert math.degrees(f.direction[0]) == pytest.approx(-164.0, abs=0.5)
+
+
+def test_tracking_is_reproducible(tmp_path):
+    from drivers.sim.record import record
+    from tracking.evaluate import run_tracker
+    from tracking.sequence import load_sequence
+
+    seq = load_sequence(record("lighting", tmp_path / "s", duration_s=1.5, progress=False))
+    a, b = run_tracker(seq), run_tracker(seq)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "time_ms"} for r in rows]
+    assert strip(a) == strip(b)
+
+
+def _scenario(tmp_path, start_yaw_deg, yaw_rate_deg_s, duration_s, target="poster-astronaut"):
+    p = tmp_path / "turn.json"
+    p.write_text(json.dumps({
+        "world": "street.json", "rate_hz": 15, "duration_s": duration_s, "target": target,
+        "start": {"x_m": 6.0, "y_m": 0.0, "yaw_deg": start_yaw_deg},
+        "script": [{"until_s": duration_s, "forward_m_s": 0.0, "yaw_rate_deg_s": yaw_rate_deg_s}]}))
+    return p
+
+
+def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
+    from drivers.sim.record import record
+    from tracking.evaluate import run_tracker, score_rows
+    from tracking.sequence import load_sequence
+
+    # the poster starts at azimuth +150 deg and the vehicle turns right: it passes 180
+    seq = load_sequence(record(_scenario(tmp_path, -150.0, -30.0, 3.0), tmp_path / "s",
+                               progress=False))
+    az = seq.truth.centre_deg[:, 0]
+    assert az[0] > 140 and -150 < az[-1] < -100  # it really crossed the seam
+    rows = run_tracker(seq)
+    s = score_rows(seq, rows)
+    assert all(r["status"] == "tracking" for r in rows)
+    assert s.success_at_1_5 >= 0.95
+
+
+def test_wide_search_finds_the_target_after_a_jump(tmp_path):
+    from drivers import open_vehicle
+    from app.session import Session
+    from app.intents import Designate
+    from tests.conftest import poster_designation
+
+    with open_vehicle("sim://skid-steer") as v:
+        session = Session(v, v.camera, speed_limit_m_s=0.0)  # stays put
+        session.step()
+        session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
+        session.step()
+        v.sim.state.yaw_rad += math.radians(100)  # knocked round: the target jumps 100 deg
+        seen = []
+        for _ in range(60):
+            seen.append(session.step().track.status)
+        assert RECOVERING in seen and WIDE_SEARCH in seen and seen[-1] == TRACKING
+        centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
+        az, el, _ = v.sim.direction_of(centre)
+        t = session.track
+        assert abs(math.degrees(t.azimuth_rad - az)) < 1.0 and abs(math.degrees(t.elevation_rad - el)) < 1.0
