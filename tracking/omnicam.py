@@ -345,8 +345,10 @@ class VirtualView:
         cz = R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]
         if cz <= 1e-12:
             return None
-        return (self.f * cx / cz + (self.width - 1) / 2.0,
-                self.f * cy / cz + (self.height - 1) / 2.0)
+        return (
+            self.f * cx / cz + (self.width - 1) / 2.0,
+            self.f * cy / cz + (self.height - 1) / 2.0,
+        )
 
     def ray_to_pixel(self, rays: Any) -> np.ndarray:
         """View pixels (..., 2) of rays (..., 3); NaN for rays behind the view."""

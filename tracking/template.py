@@ -66,6 +66,7 @@ class TrackerParams:
     max_aspect_change: float = 0.3
     suppress_blooming: bool = True
     predict: bool = True
+    aligner: str = "ic"  # "ic": inverse compositional (ours); "ecc": cv2.findTransformECC
 
 
 @dataclass(frozen=True, eq=False)
@@ -275,6 +276,8 @@ class TemplateTracker:
         return self.state
 
     def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
+        if self.params.aligner == "ecc":
+            return self._refine_ecc(roi, origin)
         nx, ny = self.n
         for _ in range(self.params.affine_iterations):
             e = self._error(roi, origin, nx, ny)
@@ -284,6 +287,31 @@ class TemplateTracker:
             self.A, self.b = _compose_inverse(self.A, self.b, dp)
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
+        e = self._error(roi, origin, nx, ny)
+        return math.inf if e is None else float(np.mean(e * e))
+
+    def _refine_ecc(self, roi: np.ndarray, origin: np.ndarray) -> float:
+        """The peer aligner: OpenCV's ECC (affine), same iterations, same residual."""
+        nx, ny = self.n
+        pad = 4
+        window = self._sample(roi, origin, nx + 2 * pad, ny + 2 * pad)
+        warp = np.array([[1.0, 0.0, pad], [0.0, 1.0, pad]], np.float32)  # template -> window
+        crit = (
+            cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+            self.params.affine_iterations,
+            1e-4,
+        )
+        try:
+            _, warp = cv2.findTransformECC(
+                self.T_u8, window, warp, cv2.MOTION_AFFINE, crit, None, 1
+            )
+        except cv2.error:
+            return math.inf
+        # window sample (i, j) -> view: b + A ((i, j) - centre of the window grid)
+        L = warp[:, :2].astype(np.float64)
+        t = warp[:, 2].astype(np.float64) + L @ np.array([(nx - 1) / 2, (ny - 1) / 2])
+        t -= np.array([(nx - 1) / 2 + pad, (ny - 1) / 2 + pad])
+        self.A, self.b = self.A @ L, self.b + self.A @ t
         e = self._error(roi, origin, nx, ny)
         return math.inf if e is None else float(np.mean(e * e))
 
@@ -401,8 +429,7 @@ class TemplateTracker:
         u0, v0, u1, v1 = self._disc_rect(rect)
         if bands is None:  # only the columns this window reads matter
             u0c, u1c = max(0, u0 - 1), min(image.shape[1], u1 + 1)
-            bands = [Band(b.u0 + u0c, b.u1 + u0c)
-                     for b in find_bloomed_columns(image[:, u0c:u1c])]
+            bands = [Band(b.u0 + u0c, b.u1 + u0c) for b in find_bloomed_columns(image[:, u0c:u1c])]
         bands = [b for b in bands if b.u1 > u0 and b.u0 < u1]
         if not bands:
             return image
@@ -583,8 +610,13 @@ class TemplateTracker:
         mids = (corners + np.roll(corners, -1, axis=0)) / 2  # top, right, bottom, left
         px = np.vstack([corners, self.b[None], mids])
         # view pixels -> unit rays in the vehicle frame, no checks: the per-frame path
-        cam = np.column_stack([px[:, 0] - (view.width - 1) / 2.0,
-                               px[:, 1] - (view.height - 1) / 2.0, np.full(9, view.f)])
+        cam = np.column_stack(
+            [
+                px[:, 0] - (view.width - 1) / 2.0,
+                px[:, 1] - (view.height - 1) / 2.0,
+                np.full(9, view.f),
+            ]
+        )
         rays = cam @ view.rotation
         rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
         az_all = np.arctan2(rays[:, 1], rays[:, 0])

@@ -22,15 +22,18 @@ from tracking.omnicam import VirtualView
 from tracking.sequence import InitSpec, SequenceWriter
 
 
-def init_for_target(sim: Simulation, target: Surface) -> tuple[InitSpec, np.ndarray]:
-    """A view centred on the target, the box around it, and the 5 box points (world)."""
+def init_for_target(sim: Simulation, target: Surface,
+                    margin_px: float = 0.0) -> tuple[InitSpec, np.ndarray]:
+    """A view centred on the target, the box around it (+ margin), and the 5 box points.
+
+    The box points are back-projected onto the target's own plane (world frame)."""
     pose = sim.pose()
     corners = target.corners()[[3, 2, 1, 0]]  # TL, TR, BR, BL as seen from the front
     az, el, _ = sim.direction_of(corners.mean(axis=0))
     view = VirtualView(round(float(az), 4), round(float(el), 4))
     px = view.ray_to_pixel(pose.to_body(corners))
-    x0, y0 = np.floor(px.min(axis=0))
-    x1, y1 = np.ceil(px.max(axis=0))
+    x0, y0 = np.floor(px.min(axis=0) - margin_px)
+    x1, y1 = np.ceil(px.max(axis=0) + margin_px)
     box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
     if not (x0 >= 0 and y0 >= 0 and x1 <= view.width - 1 and y1 <= view.height - 1):
         raise ConfigError(f"target {target.name} does not fit one view at the start")
@@ -55,7 +58,7 @@ def record(
         raise ConfigError(f"scenario {scenario.name}: sequences need an identity camera mount")
     sim = Simulation(scenario)
     target = sim.world.surface(scenario.target)
-    init, points = init_for_target(sim, target)
+    init, points = init_for_target(sim, target, scenario.init_box_margin_px)
     writer = SequenceWriter(outdir, scenario.camera, init)
     n = int(round((duration_s or scenario.duration_s) * scenario.rate_hz)) + 1
     try:

@@ -39,6 +39,7 @@ class Scenario:
     blooming: bool
     camera_height_m: float
     camera_mount: Pose = Pose()  # camera in the vehicle frame; identity for the omnicam
+    init_box_margin_px: float = 0.0  # recorded designations: box around the target + this
 
     def scripted_command(self, t_s: float) -> VelocityCommand | None:
         for step in self.script:
@@ -144,6 +145,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             blooming=bool(data.get("blooming", True)),
             camera_height_m=float(data.get("camera_height_m", 0.6)),
             camera_mount=_mount(data.get("camera_mount")),
+            init_box_margin_px=float(data.get("init_box_margin_px", 0.0)),
         )
     except WorldError:
         raise

@@ -68,8 +68,9 @@ def test_bad_speed_limits_are_refused():
     vehicle.close()
 
 
-@pytest.mark.parametrize("opt", ["command_timeout_s=nan", "command_timeout_s=inf",
-                                 "command_timeout_s=0", "seed=abc"])
+@pytest.mark.parametrize(
+    "opt", ["command_timeout_s=nan", "command_timeout_s=inf", "command_timeout_s=0", "seed=abc"]
+)
 def test_deadman_cannot_be_switched_off(opt):
     with pytest.raises(ConfigError):
         open_vehicle(f"sim://skid-steer?{opt}")

@@ -120,7 +120,9 @@ def test_blooming_restored_along_the_right_curve():
     cx = cy = 319.5
     v, u = np.mgrid[0:640, 0:640].astype(np.float64)
     r = np.hypot(u - cx, v - cy)
-    clean = np.clip(40 + 0.6 * r + 15 * np.sin(np.arctan2(v - cy, u - cx) * 3), 0, 255).astype(np.uint8)
+    clean = np.clip(40 + 0.6 * r + 15 * np.sin(np.arctan2(v - cy, u - cx) * 3), 0, 255).astype(
+        np.uint8
+    )
     for col in (300, 480):  # above/below the centre, and to its side
         bloomed = clean.copy()
         bloomed[:, col : col + 7] = 255
@@ -169,10 +171,20 @@ def test_tracking_is_reproducible(tmp_path):
 
 def _scenario(tmp_path, start_yaw_deg, yaw_rate_deg_s, duration_s, target="poster-astronaut"):
     p = tmp_path / "turn.json"
-    p.write_text(json.dumps({
-        "world": "street.json", "rate_hz": 15, "duration_s": duration_s, "target": target,
-        "start": {"x_m": 6.0, "y_m": 0.0, "yaw_deg": start_yaw_deg},
-        "script": [{"until_s": duration_s, "forward_m_s": 0.0, "yaw_rate_deg_s": yaw_rate_deg_s}]}))
+    p.write_text(
+        json.dumps(
+            {
+                "world": "street.json",
+                "rate_hz": 15,
+                "duration_s": duration_s,
+                "target": target,
+                "start": {"x_m": 6.0, "y_m": 0.0, "yaw_deg": start_yaw_deg},
+                "script": [
+                    {"until_s": duration_s, "forward_m_s": 0.0, "yaw_rate_deg_s": yaw_rate_deg_s}
+                ],
+            }
+        )
+    )
     return p
 
 
@@ -182,8 +194,9 @@ def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
     from tracking.sequence import load_sequence
 
     # the poster starts at azimuth +150 deg and the vehicle turns right: it passes 180
-    seq = load_sequence(record(_scenario(tmp_path, -150.0, -30.0, 3.0), tmp_path / "s",
-                               progress=False))
+    seq = load_sequence(
+        record(_scenario(tmp_path, -150.0, -30.0, 3.0), tmp_path / "s", progress=False)
+    )
     az = seq.truth.centre_deg[:, 0]
     assert az[0] > 140 and -150 < az[-1] < -100  # it really crossed the seam
     rows = run_tracker(seq)
@@ -193,9 +206,9 @@ def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
 
 
 def test_wide_search_finds_the_target_after_a_jump(tmp_path):
-    from drivers import open_vehicle
-    from app.session import Session
     from app.intents import Designate
+    from app.session import Session
+    from drivers import open_vehicle
     from tests.conftest import poster_designation
 
     with open_vehicle("sim://skid-steer") as v:
@@ -211,4 +224,21 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
         centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
         az, el, _ = v.sim.direction_of(centre)
         t = session.track
-        assert abs(math.degrees(t.azimuth_rad - az)) < 1.0 and abs(math.degrees(t.elevation_rad - el)) < 1.0
+        assert (
+            abs(math.degrees(t.azimuth_rad - az)) < 1.0
+            and abs(math.degrees(t.elevation_rad - el)) < 1.0
+        )
+
+
+def test_ecc_aligner_recovers_the_same_warp():
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False, aligner="ecc"))
+    box = (130.0, 80.0, 40.0, 40.0)
+    t.start(img, lut, box)
+    c = np.array([150.0, 100.0])
+    A = np.array([[1.04, 0.03], [-0.02, 0.97]])
+    st = t.update(warp_about(img, A, c, np.array([5.3, -3.7])), 1.0)
+    x, y, w, h = box
+    corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+    expected = (corners - c) @ A.T + c + np.array([5.3, -3.7])
+    assert st.status == TRACKING and np.max(np.abs(st.corners_view_px - expected)) < 0.2
