@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench lint chromium install install-test
+.PHONY: run test bench eval lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,17 @@ test: $(VENV)/.installed-test chromium
 
 bench: $(VENV)/.installed-test
 	$(PY) -m tests.bench.bench_foundation
+	$(PY) -m tests.bench.bench_tracker
+
+# OpenCV's contrib trackers (CSRT, KCF) live in their own venv: never beside
+# opencv-python-headless in the app's
+.venv-peers/.installed:
+	$(PYTHON) -m venv .venv-peers
+	.venv-peers/bin/python -m pip install -q numpy opencv-contrib-python-headless
+	touch $@
+
+eval: $(VENV)/.installed-test .venv-peers/.installed
+	$(PY) -m tests.bench.tracker_suite
 
 lint: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check app drivers tracking tests

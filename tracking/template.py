@@ -50,7 +50,7 @@ TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search
 class TrackerParams:
     template_px: int = 40  # largest template side, in samples
     search_radius_px: int = 16  # correlation search, +- view pixels
-    recovery_radius_px: int = 32  # while recovering
+    recovery_radius_px: int = 32  # while recovering (doubled after the first miss)
     affine_iterations: int = 10
     max_residual: float = 1.0  # variance-normalised SSD per sample
     max_residual_rise_per_s: float = 8.0  # faster rises are a loss
@@ -166,6 +166,7 @@ class TemplateTracker:
         az, el = ray_to_direction(view.pixel_to_ray(self.b))
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: dict | None = None
+        self._misses = 0
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -227,7 +228,11 @@ class TemplateTracker:
         self._maybe_transfer()
         A0, b0 = self.A.copy(), self.b.copy()
         scale = math.sqrt(abs(np.linalg.det(self.A)))
-        radius = p.search_radius_px if self.status == TRACKING else p.recovery_radius_px
+        if self.status == TRACKING:
+            radius = p.search_radius_px
+        else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
+            self._misses += 1
+            radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
         R = self._search_samples(scale, radius)
         rect = self._window_rect(R + 2)
         image = self._debloomed(image, bands, rect)
@@ -247,6 +252,7 @@ class TemplateTracker:
         rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3) > p.max_residual_rise_per_s
         ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
         if ok:
+            self._misses = 0
             self._last_good_s = stamp_s
             self._last_residual = (residual, stamp_s)
             status = TRACKING

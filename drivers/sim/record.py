@@ -22,8 +22,9 @@ from tracking.omnicam import VirtualView
 from tracking.sequence import InitSpec, SequenceWriter
 
 
-def init_for_target(sim: Simulation, target: Surface,
-                    margin_px: float = 0.0) -> tuple[InitSpec, np.ndarray]:
+def init_for_target(
+    sim: Simulation, target: Surface, margin_px: float = 0.0
+) -> tuple[InitSpec, np.ndarray]:
     """A view centred on the target, the box around it (+ margin), and the 5 box points.
 
     The box points are back-projected onto the target's own plane (world frame)."""

@@ -105,6 +105,7 @@ class Surface:
             self.texture,
             self.px_per_m,
             self.brightness,
+            self.group,
         )
 
 
@@ -301,12 +302,12 @@ def box_surfaces(
         "-y": (ctr - hy * ey - hx * ex, ex, 2 * hx),
     }
     out = [
-        Surface(f"{name}/{k}", o, u, up, w, float(size[2]), texture, px_per_m)
+        Surface(f"{name}/{k}", o, u, up, w, float(size[2]), texture, px_per_m, group=name)
         for k, (o, u, w) in faces.items()
     ]
     if top:
         o = ctr - hx * ex - hy * ey + size[2] * up
-        out.append(Surface(f"{name}/top", o, ex, ey, 2 * hx, 2 * hy, texture, px_per_m))
+        out.append(Surface(f"{name}/top", o, ex, ey, 2 * hx, 2 * hy, texture, px_per_m, group=name))
     return out
 
 
@@ -401,9 +402,10 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
                 wall.v_axis,
                 pw,
                 ph,
-                tex(str(p["texture"])),
+                tex(str(p.get("texture", ""))),
                 None,
                 _num(p, "brightness", w, 1.0),
+                group=on,
             )
         )
     terrain = []

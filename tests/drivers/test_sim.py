@@ -157,3 +157,23 @@ def test_camera_mount_moves_the_rendered_viewpoint(tmp_path):
     sim = Simulation(load_scenario(tmp_path / "m.json"))
     assert abs(sim.camera_pose().yaw_rad - math.pi / 2) < 1e-9
     assert sim.render().shape == (240, 240 * 4 // 3)
+
+
+def test_posters_move_with_their_box_and_occluders_occlude():
+    world = world_from_dict({
+        "boxes": [{"name": "van", "center": [10, 0], "size": [2, 2, 2],
+                   "path": [{"t_s": 0, "xy": [10, 0]}, {"t_s": 10, "xy": [10, 5]}]}],
+        "posters": [{"name": "sign", "on": "van", "face": "-x", "center_height_m": 1.0,
+                     "width_m": 1.0, "height_m": 1.0, "texture": "poster_text.png"}]})
+    sign = world.surface("sign")
+    later = next(s for s in world.surfaces_at(10.0) if s.name == "sign")
+    assert np.allclose(later.origin_m - sign.origin_m, [0, 5, 0])
+    assert np.allclose(world.offset_of(sign, 5.0), [0, 2.5, 0])
+    sc = load_scenario("occlusion")
+    sim = Simulation(sc)
+    centre = sim.world.surface(sc.target).corners().mean(axis=0)
+    hidden = []
+    for _ in range(int(10 * sc.rate_hz)):
+        sim.step()
+        hidden.append(not sim.visible(centre))
+    assert 3 <= sum(hidden) <= 40  # the walker crosses the line of sight for a while

@@ -1,0 +1,99 @@
+"""Tracker benchmarks (make bench): cycle time against template size split into view
+generation, search and affine iterations (the paper's Figure 13, on this machine), tracks
+per second with several templates, and the wide search's time per 20 deg sector.
+
+OpenCV is pinned to one thread; frames come from a recorded approach.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drivers.sim.record import record
+from tracking.omnicam import ViewBank, ViewLUT
+from tracking.sequence import load_sequence
+from tracking.template import WIDE_SEARCH, TemplateTracker, TrackerGroup, TrackerParams
+
+
+def frames(seq, n=90):
+    return [(seq.image(i), float(seq.truth.time_s[i])) for i in range(min(n, len(seq.frame_paths)))]
+
+
+def main() -> int:
+    cv2.setNumThreads(1)
+    tmp = Path(tempfile.mkdtemp())
+    seq = load_sequence(record("smooth_approach", tmp / "sa", duration_s=6.0, progress=False))
+    imgs = frames(seq)
+    bank = ViewBank(seq.camera)
+    lut = ViewLUT.build(seq.camera, seq.init.view)
+    x, y, w, h = seq.init.box
+    cx, cy = x + w / 2, y + h / 2
+    print("Cycle time against template size (ms, median over 90 frames; one core)\n")
+    print("| box (px) | samples | view | search | affine | total |")
+    print("|---|---|---|---|---|---|")
+    for size in (20, 40, 60, 80, 100):
+        for cap in sorted({40, size}):
+            if cap > size:
+                continue
+            t = TemplateTracker(seq.camera, TrackerParams(template_px=cap), bank)
+            t.start(imgs[0][0], lut, (cx - size / 2, cy - size / 2, size, size), imgs[0][1])
+            ph, tot = [], []
+            for img, ts in imgs[1:]:
+                st = t.update(img, ts)
+                ph.append(st.phase_s)
+                tot.append(st.time_s)
+            m = np.median(np.array(ph), axis=0) * 1000
+            print(f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
+                  f" {statistics.median(tot) * 1000:.3f} |")
+    print("\nSeveral templates on the same frames (TrackerGroup)\n")
+    print("| templates | ms per frame (median) | tracks per second | share tracking |")
+    print("|---|---|---|---|")
+    # the poster and patches of the brick facade around it
+    offsets = [(0, 0), (-45, 0), (45, 0), (-45, -25), (45, -25), (0, -30), (-90, -10), (90, -10)]
+    for n in (1, 4, 8):
+        trackers = []
+        for dx, dy in offsets[:n]:
+            t = TemplateTracker(seq.camera, TrackerParams(), bank)
+            t.start(imgs[0][0], lut, (cx + dx - 20, cy + dy - 20, 40, 40), imgs[0][1])
+            trackers.append(t)
+        group = TrackerGroup(trackers)
+        times, tracked = [], []
+        for img, ts in imgs[1:]:
+            t0 = time.perf_counter()
+            states = group.update(img, ts)
+            times.append(time.perf_counter() - t0)
+            tracked.append(np.mean([s.tracking for s in states]))
+        med = statistics.median(times)
+        print(f"| {n} | {med * 1000:.2f} | {n / med:.0f} | {np.mean(tracked):.2f} |")
+    # wide search: knock the track away and time the 360 deg sweep
+    t = TemplateTracker(seq.camera, TrackerParams(), bank)
+    t.start(imgs[0][0], lut, seq.init.box, imgs[0][1])
+    t.status = WIDE_SEARCH
+    t._wide = None
+    t0 = time.perf_counter()
+    t.update(imgs[1][0], imgs[1][1])  # first sweep builds the sector tables
+    first = time.perf_counter() - t0
+    sweeps = []
+    for img, ts in imgs[2:12]:
+        t.status, t._wide = WIDE_SEARCH, t._wide or {"since": ts, "sectors": t._sector_maps()}
+        t0 = time.perf_counter()
+        t._wide_search(img, ts, None, t0)
+        sweeps.append(time.perf_counter() - t0)
+    k = int(round(360 / t.params.wide_sector_deg))
+    print(f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first sweep (builds "
+          f"tables) {first * 1000:.1f} ms; later sweeps {statistics.median(sweeps) * 1000:.1f} ms"
+          f" = {statistics.median(sweeps) * 1000 / k:.2f} ms per sector (the paper: ~100 ms per"
+          f" 20 deg; goal <= 30 ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""The tracker evaluation over the scenario suite, with OpenCV's trackers side by side.
+
+    python -m tests.bench.tracker_suite [--out out/suite] [--fresh] [--no-peers]
+
+Records each scenario (once; --fresh to redo) into the shared sequence format, runs our
+tracker with the app's defaults, the same pipeline with cv2.findTransformECC as the
+aligner, and (in .venv-peers, the contrib build) CSRT, KCF and MIL on the panorama.
+Prints Markdown tables; scores as shared/specs/omni-sequence.md defines them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+from drivers.sim.record import record
+from tracking.evaluate import run_tracker, score_rows
+from tracking.sequence import load_sequence
+from tracking.template import TrackerParams
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIOS = ["smooth_approach", "long_approach", "rough_terrain", "point_turn", "occlusion",
+             "blooming", "lighting", "curb_drop"]
+PEERS = ["CSRT", "KCF", "MIL"]
+PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
+
+
+def f3(v) -> str:
+    if v is None:
+        return "n/a"
+    return "nan" if isinstance(v, float) and math.isnan(v) else f"{v:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default=str(ROOT / "out" / "suite"))
+    ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--no-peers", action="store_true")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    results = {}
+    for name in SCENARIOS:
+        seq_dir = out / name
+        if a.fresh or not (seq_dir / "groundtruth.csv").exists():
+            record(name, seq_dir, progress=False)
+        seq = load_sequence(seq_dir)
+        r = {"ours": score_rows(seq, run_tracker(seq)),
+             "ECC": score_rows(seq, run_tracker(seq, TrackerParams(aligner="ecc")))}
+        if not a.no_peers and PEER_PYTHON.exists():
+            peer_out = out / "_peers" / name
+            subprocess.run([str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir),
+                            str(peer_out)], check=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT)})
+            for p in PEERS:
+                with (peer_out / f"{p}.csv").open(newline="") as f:
+                    r[p] = score_rows(seq, list(csv.DictReader(f)))
+        results[name] = r
+        print(f"evaluated {name}", file=sys.stderr)
+    cols = ["ours", "ECC"] + [p for p in PEERS if p in next(iter(results.values()))]
+    print("Success at 1.5 deg / AUC 0-5 deg (higher is better)\n")
+    print("| scenario | " + " | ".join(cols) + " | AUC ours / best OpenCV peer |")
+    print("|---" * (len(cols) + 2) + "|")
+    sums = {c: 0.0 for c in cols}
+    for name, r in results.items():
+        peers = [r[p].success_auc for p in PEERS if p in r]
+        ratio = r["ours"].success_auc / max(peers) if peers and max(peers) > 0 else math.nan
+        cells = [f"{f3(r[c].success_at_1_5)} / {f3(r[c].success_auc)}" for c in cols]
+        print(f"| {name} | " + " | ".join(cells) + f" | {f3(ratio)} |")
+        for c in cols:
+            sums[c] += r[c].success_auc
+    n = len(results)
+    peer_means = [sums[p] / n for p in PEERS if p in sums]
+    best = max(peer_means) if peer_means else math.nan
+    print("| **suite mean AUC** | " + " | ".join(f3(sums[c] / n) for c in cols)
+          + f" | **{f3(sums['ours'] / n / best) if peer_means else 'n/a'}** |")
+    print("\nLoss handling and time (ours; time per frame for every tracker, ms median)\n")
+    print("| scenario | false lock | recovery (s) | " + " | ".join(f"{c} ms" for c in cols) + " |")
+    print("|---" * (len(cols) + 3) + "|")
+    for name, r in results.items():
+        o = r["ours"]
+        rec = ", ".join("never" if x is None else f"{x:.2f}" for x in o.recovery_s) or "—"
+        print(f"| {name} | {f3(o.false_lock)} | {rec} | "
+              + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
