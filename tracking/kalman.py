@@ -41,12 +41,14 @@ class DirectionFilter:
         """Predicted (azimuth, elevation) at stamp_s; advances the filter."""
         dt = max(1e-4, stamp_s - self.stamp_s)
         kf = self.kf
-        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-        kf.Q = Q_discrete_white_noise(
-            dim=2, dt=dt, var=self.accel_var, block_size=2, order_by_dim=False
-        )
-        u = np.array([yaw_rate_rad_s or 0.0])
-        kf.predict(u=u, B=np.array([[-dt], [0.0], [0.0], [0.0]]))
+        if dt != self._dt:  # frames usually come at one rate: build F, Q, B once for it
+            self._dt = dt
+            kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+            kf.Q = Q_discrete_white_noise(
+                dim=2, dt=dt, var=self.accel_var, block_size=2, order_by_dim=False
+            )
+            kf.B = np.array([[-dt], [0.0], [0.0], [0.0]])
+        kf.predict(u=np.array([yaw_rate_rad_s or 0.0]))
         self.stamp_s = stamp_s
         return self.direction
 

@@ -7,7 +7,6 @@ OpenCV is pinned to one thread; frames come from a recorded approach.
 
 from __future__ import annotations
 
-import math
 import statistics
 import sys
 import tempfile
@@ -51,8 +50,10 @@ def main() -> int:
                 ph.append(st.phase_s)
                 tot.append(st.time_s)
             m = np.median(np.array(ph), axis=0) * 1000
-            print(f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
-                  f" {statistics.median(tot) * 1000:.3f} |")
+            print(
+                f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
+                f" {statistics.median(tot) * 1000:.3f} |"
+            )
     print("\nSeveral templates on the same frames (TrackerGroup)\n")
     print("| templates | ms per frame (median) | tracks per second | share tracking |")
     print("|---|---|---|---|")
@@ -88,10 +89,12 @@ def main() -> int:
         t._wide_search(img, ts, None, t0)
         sweeps.append(time.perf_counter() - t0)
     k = int(round(360 / t.params.wide_sector_deg))
-    print(f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first sweep (builds "
-          f"tables) {first * 1000:.1f} ms; later sweeps {statistics.median(sweeps) * 1000:.1f} ms"
-          f" = {statistics.median(sweeps) * 1000 / k:.2f} ms per sector (the paper: ~100 ms per"
-          f" 20 deg; goal <= 30 ms)")
+    print(
+        f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first sweep (builds "
+        f"tables) {first * 1000:.1f} ms; later sweeps {statistics.median(sweeps) * 1000:.1f} ms"
+        f" = {statistics.median(sweeps) * 1000 / k:.2f} ms per sector (the paper: ~100 ms per"
+        f" 20 deg; goal <= 30 ms)"
+    )
     return 0
 
 

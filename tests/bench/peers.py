@@ -35,10 +35,16 @@ def main(argv: list[str]) -> int:
     az, el = ray_to_direction(v.pixel_to_ray(corners))
     p = pano.direction_to_pixel(az, el)
     (px0, py0), (px1, py1) = p.min(axis=0), p.max(axis=0)
-    box0 = (int(round(px0)), int(round(py0)), max(2, int(round(px1 - px0))),
-            max(2, int(round(py1 - py0))))
-    frames = [cv2.cvtColor(pano.render(seq.image(i)), cv2.COLOR_GRAY2BGR)
-              for i in range(seq.init.frame, len(seq.frame_paths))]
+    box0 = (
+        int(round(px0)),
+        int(round(py0)),
+        max(2, int(round(px1 - px0))),
+        max(2, int(round(py1 - py0))),
+    )
+    frames = [
+        cv2.cvtColor(pano.render(seq.image(i)), cv2.COLOR_GRAY2BGR)
+        for i in range(seq.init.frame, len(seq.frame_paths))
+    ]
     for name, cls in PEERS.items():
         tracker = getattr(cv2, cls).create()
         rows = []
@@ -50,15 +56,28 @@ def main(argv: list[str]) -> int:
             else:
                 ok, box = tracker.update(img)
             dt = (time.perf_counter() - t0) * 1000
-            row = {"frame": seq.init.frame + k, "status": "tracking" if ok else "lost",
-                   "time_ms": f"{dt:.3f}"}
+            row = {
+                "frame": seq.init.frame + k,
+                "status": "tracking" if ok else "lost",
+                "time_ms": f"{dt:.3f}",
+            }
             if ok:
                 bx, by, bw, bh = box
-                pts = np.array([[bx + bw / 2, by + bh / 2], [bx, by], [bx + bw, by],
-                                [bx + bw, by + bh], [bx, by + bh]], dtype=np.float64)
+                pts = np.array(
+                    [
+                        [bx + bw / 2, by + bh / 2],
+                        [bx, by],
+                        [bx + bw, by],
+                        [bx + bw, by + bh],
+                        [bx, by + bh],
+                    ],
+                    dtype=np.float64,
+                )
                 a, e = pano.pixel_to_direction(pts)
                 vals = np.degrees(np.stack([a, e], axis=-1)).reshape(-1)
-                row.update({c: f"{val:.6f}" for c, val in zip(RESULT_COLUMNS[2:12], vals, strict=True)})
+                row.update(
+                    {c: f"{val:.6f}" for c, val in zip(RESULT_COLUMNS[2:12], vals, strict=True)}
+                )
             else:
                 row.update({c: "" for c in RESULT_COLUMNS[2:12]})
             rows.append(row)

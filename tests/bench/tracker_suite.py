@@ -23,8 +23,16 @@ from tracking.sequence import load_sequence
 from tracking.template import TrackerParams
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ["smooth_approach", "long_approach", "rough_terrain", "point_turn", "occlusion",
-             "blooming", "lighting", "curb_drop"]
+SCENARIOS = [
+    "smooth_approach",
+    "long_approach",
+    "rough_terrain",
+    "point_turn",
+    "occlusion",
+    "blooming",
+    "lighting",
+    "curb_drop",
+]
 PEERS = ["CSRT", "KCF", "MIL"]
 PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
 
@@ -48,12 +56,18 @@ def main(argv: list[str] | None = None) -> int:
         if a.fresh or not (seq_dir / "groundtruth.csv").exists():
             record(name, seq_dir, progress=False)
         seq = load_sequence(seq_dir)
-        r = {"ours": score_rows(seq, run_tracker(seq)),
-             "ECC": score_rows(seq, run_tracker(seq, TrackerParams(aligner="ecc")))}
+        r = {
+            "ours": score_rows(seq, run_tracker(seq)),
+            "ECC": score_rows(seq, run_tracker(seq, TrackerParams(aligner="ecc"))),
+        }
         if not a.no_peers and PEER_PYTHON.exists():
             peer_out = out / "_peers" / name
-            subprocess.run([str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir),
-                            str(peer_out)], check=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT)})
+            subprocess.run(
+                [str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir), str(peer_out)],
+                check=True,
+                cwd=ROOT,
+                env={"PYTHONPATH": str(ROOT)},
+            )
             for p in PEERS:
                 with (peer_out / f"{p}.csv").open(newline="") as f:
                     r[p] = score_rows(seq, list(csv.DictReader(f)))
@@ -74,16 +88,22 @@ def main(argv: list[str] | None = None) -> int:
     n = len(results)
     peer_means = [sums[p] / n for p in PEERS if p in sums]
     best = max(peer_means) if peer_means else math.nan
-    print("| **suite mean AUC** | " + " | ".join(f3(sums[c] / n) for c in cols)
-          + f" | **{f3(sums['ours'] / n / best) if peer_means else 'n/a'}** |")
+    print(
+        "| **suite mean AUC** | "
+        + " | ".join(f3(sums[c] / n) for c in cols)
+        + f" | **{f3(sums['ours'] / n / best) if peer_means else 'n/a'}** |"
+    )
     print("\nLoss handling and time (ours; time per frame for every tracker, ms median)\n")
     print("| scenario | false lock | recovery (s) | " + " | ".join(f"{c} ms" for c in cols) + " |")
     print("|---" * (len(cols) + 3) + "|")
     for name, r in results.items():
         o = r["ours"]
         rec = ", ".join("never" if x is None else f"{x:.2f}" for x in o.recovery_s) or "—"
-        print(f"| {name} | {f3(o.false_lock)} | {rec} | "
-              + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols) + " |")
+        print(
+            f"| {name} | {f3(o.false_lock)} | {rec} | "
+            + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols)
+            + " |"
+        )
     return 0
 
 

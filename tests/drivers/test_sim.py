@@ -160,11 +160,29 @@ def test_camera_mount_moves_the_rendered_viewpoint(tmp_path):
 
 
 def test_posters_move_with_their_box_and_occluders_occlude():
-    world = world_from_dict({
-        "boxes": [{"name": "van", "center": [10, 0], "size": [2, 2, 2],
-                   "path": [{"t_s": 0, "xy": [10, 0]}, {"t_s": 10, "xy": [10, 5]}]}],
-        "posters": [{"name": "sign", "on": "van", "face": "-x", "center_height_m": 1.0,
-                     "width_m": 1.0, "height_m": 1.0, "texture": "poster_text.png"}]})
+    world = world_from_dict(
+        {
+            "boxes": [
+                {
+                    "name": "van",
+                    "center": [10, 0],
+                    "size": [2, 2, 2],
+                    "path": [{"t_s": 0, "xy": [10, 0]}, {"t_s": 10, "xy": [10, 5]}],
+                }
+            ],
+            "posters": [
+                {
+                    "name": "sign",
+                    "on": "van",
+                    "face": "-x",
+                    "center_height_m": 1.0,
+                    "width_m": 1.0,
+                    "height_m": 1.0,
+                    "texture": "poster_text.png",
+                }
+            ],
+        }
+    )
     sign = world.surface("sign")
     later = next(s for s in world.surfaces_at(10.0) if s.name == "sign")
     assert np.allclose(later.origin_m - sign.origin_m, [0, 5, 0])
