@@ -22,7 +22,12 @@ from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
 
 UNITS_PER_PX = 0.01  # scene units per image pixel
 CAMERA_FOV_RAD = math.radians(60.0)
-STATE_COLOURS = {"tracking": (0, 220, 0), "recovering": (255, 200, 0), "lost": (255, 40, 40)}
+STATE_COLOURS = {
+    "tracking": (0, 220, 0),
+    "recovering": (255, 200, 0),
+    "wide search": (255, 120, 0),
+    "lost": (255, 40, 40),
+}
 
 
 @dataclass(frozen=True)

@@ -167,6 +167,7 @@ class TemplateTracker:
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: dict | None = None
         self._misses = 0
+        self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -253,6 +254,7 @@ class TemplateTracker:
         ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
         if ok:
             self._misses = 0
+            self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
             self._last_residual = (residual, stamp_s)
             status = TRACKING
@@ -371,9 +373,23 @@ class TemplateTracker:
             self.A = A_old  # keep the old template rather than a blank one
             self.cut_size = (sx, sy)
             return
-        self.D = np.linalg.inv(self.A) @ A_old @ self.D
+        # carry the designated box with the recent trend of the warp, not this frame's
+        # estimate alone: a re-cut fires when the estimate first crosses the threshold,
+        # which favours frames whose noise points up, and the bias would add up cut by cut
+        self.D = np.linalg.inv(self.A) @ self._smoothed(A_old, stamp_s) @ self.D
+        self._a_hist = []
         self.recuts += 1
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
+
+    def _smoothed(self, A_now: np.ndarray, stamp_s: float) -> np.ndarray:
+        """The warp's linear part at stamp_s from a line fitted to the recent frames."""
+        hist = self._a_hist[-12:]
+        if len(hist) < 5:
+            return A_now
+        t = np.array([h[0] for h in hist]) - stamp_s
+        M = np.array([h[1].reshape(-1) for h in hist])
+        coef = np.polyfit(t, M, 1)  # (2, 4): slope, intercept per element
+        return coef[1].reshape(2, 2)
 
     # --------------------------------------------------------------- windows
     def _window_corners(self, pad: float) -> np.ndarray:
@@ -502,6 +518,7 @@ class TemplateTracker:
         h = H @ np.array([c[0], c[1], 1.0])
         J = (H[:2, :2] * h[2] - np.outer(h[:2], H[2, :2])) / (h[2] * h[2])
         self.A = J @ self.A
+        self._a_hist = [(t, J @ A) for t, A in self._a_hist]
         self.b = apply_homography(H, c)
         self.lut = lut
         self.transfers += 1
@@ -551,6 +568,7 @@ class TemplateTracker:
             A_old = self.A
             self.A = np.eye(2) * s
             self.D = np.linalg.inv(self.A) @ A_old @ self.D
+            self._a_hist = []
             self.lut = lut
             self.b = lut.view.ray_to_pixel(ray)
             az, el = ray_to_direction(ray)

@@ -103,3 +103,23 @@ def test_failed_redesignation_stops_the_drive():
     session.step()
     assert not session.driving and session.sent[-1][1].is_zero
     vehicle.close()
+
+
+def test_target_gone_for_good_stops_the_vehicle_within_2_s():
+    vehicle, session = driving_session()
+    sim = vehicle.sim
+    blank = np.zeros((640, 640), np.uint8)
+    sim.render = lambda: blank  # the target (and everything) is gone
+    t_lost = sim.t_s
+    stopped_at = None
+    for _ in range(int(6 * sim.scenario.rate_hz)):
+        session.step()
+        cmd = session.sent[-1][1]
+        if stopped_at is None and cmd.is_zero:
+            stopped_at = sim.t_s
+        if stopped_at is not None:
+            assert cmd.is_zero  # and it stays stopped
+        assert cmd.yaw_rate_rad_s == 0.0 and cmd.forward_m_s <= 0.25  # no turning blind
+    assert stopped_at is not None and stopped_at - t_lost <= 2.0 + 1 / sim.scenario.rate_hz
+    assert session.track.status in ("wide search", "lost")
+    vehicle.close()

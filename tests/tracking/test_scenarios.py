@@ -1,0 +1,33 @@
+"""One end-to-end run per scenario: record a short stretch, track it, a modest bar.
+
+The full figures come from `make eval` (tests/bench/tracker_suite.py), reported in the
+README; these only make sure no scenario silently breaks.
+"""
+
+import pytest
+
+from drivers.sim.record import record
+from tracking.evaluate import run_tracker, score_rows
+from tracking.sequence import load_sequence
+
+CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
+    "smooth_approach": (4.0, 0.9),
+    "long_approach": (6.0, 0.8),
+    "rough_terrain": (8.0, 0.8),
+    "point_turn": (4.0, 0.8),
+    "occlusion": (7.0, 0.8),
+    "blooming": (4.0, 0.8),
+    "lighting": (5.0, 0.9),
+    "curb_drop": (7.0, 0.8),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_scenario_end_to_end(name, tmp_path):
+    seconds, bar = CASES[name]
+    seq = load_sequence(record(name, tmp_path / name, duration_s=seconds, progress=False))
+    s = score_rows(seq, run_tracker(seq))
+    assert s.success_at_1_5 >= bar, (name, s)
+    if s.false_lock is not None:
+        assert s.false_lock <= 0.1, (name, s.false_lock)
+        assert all(r is not None and r <= 1.0 for r in s.recovery_s), s.recovery_s
