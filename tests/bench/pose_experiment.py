@@ -1,0 +1,289 @@
+# ruff: noqa: E501  (a report: its table rows are long on purpose)
+"""The mini-UAV pose experiment (seed: POSIT from a known box) and its peers, one command:
+
+    python -m tests.bench.pose_experiment [--trials 1000]
+
+1. The seed's protocol in the simulator: a quadrotor with a forward pinhole camera at 17
+   random places in front of a white box on a dark wall; the operator's clicks on the 5
+   corners (bottom-front-left reference and the four top corners) are played by the true
+   projections plus 1 px of click noise, refined to sub-pixel on the rendered image;
+   POSIT, then the chain box -> camera -> vehicle -> world; errors per degree of freedom
+   against the simulator's true pose (the motion-capture system's role): Table 1.
+2. A noise sweep (sigma = 0.5, 1, 2 px; 1000 trials each) against cv2.solvePnP.
+3. Time per solve for 5 and 50 points, as a ratio against SQPnP.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from drivers.sim.render import ImagingEffects, RayCaster
+from drivers.sim.world import load_world
+from tracking.frames import Pose, rotation_from_rpy
+from tracking.omnicam import PinholeCamera
+from tracking.pose import (
+    PoseError,
+    homogeneous,
+    posit,
+    posit_coplanar,
+    position_and_rpy,
+    refine,
+    vehicle_in_world,
+)
+
+# box frame (right-handed): origin at the bottom-front-left corner, x along the front (to
+# the right as the camera sees it), y up, z out of the front face (toward the camera)
+CORNERS_5 = np.array([[0, 0, 0], [0, 0.3, 0], [0.5, 0.3, 0], [0.5, 0.3, -0.4], [0, 0.3, -0.4]])
+F_PX, W, H = 500.0, 640, 480
+# OpenCV camera axes (x right, y down, z forward) in the pinhole's frame (x forward, y left)
+R_PIN_CV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def box_to_world() -> np.ndarray:
+    """T_world_box for posit_lab.json's target box (front face toward -x)."""
+    # box centre (3.8, 0), size x 0.4 (depth), y 0.5 (width), z 0.3 (height)
+    origin = np.array([3.6, 0.25, 0.0])  # bottom-front-left seen from -x: y = +0.25 is left
+    R = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # box x->-y, y->z, z->-x
+    return homogeneous(R, origin)
+
+
+def rot_err_deg(Ra, Rb) -> float:
+    c = (np.trace(Ra.T @ Rb) - 1) / 2
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def project(R, t, P):
+    Xc = P @ R.T + t
+    return F_PX * Xc[:, :2] / Xc[:, 2:3]
+
+
+def random_view(rng):
+    """A random camera pose looking at the box: (R, t) box -> camera (OpenCV axes)."""
+    while True:
+        dist = rng.uniform(1.2, 3.0)
+        az = math.radians(rng.uniform(-35, 35))
+        el = math.radians(rng.uniform(-10, 35))
+        centre = np.array([0.25, 0.15, -0.2])
+        cam = centre + dist * np.array(
+            [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
+        )
+        z = centre - cam
+        z /= np.linalg.norm(z)
+        x = np.cross([0, -1.0, 0], z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z]) @ rotation_from_rpy(*rng.normal(0, math.radians(3), 3))
+        t = -R @ cam
+        p = project(R, t, CORNERS_5)
+        if np.all(np.abs(p) < [W / 2 - 10, H / 2 - 10]):
+            return R, t
+
+
+def solvers(planar: bool):
+    K = np.array([[F_PX, 0, 0], [0, F_PX, 0], [0, 0, 1.0]])
+
+    def cv(flag, lm=False):
+        def run(P, p):
+            ok, rv, tv = cv2.solvePnP(P, p, K, None, flags=flag)
+            if not ok:
+                raise PoseError("solvePnP failed")
+            if lm:
+                rv, tv = cv2.solvePnPRefineLM(P, p, K, None, rv, tv)
+            return cv2.Rodrigues(rv)[0], tv.reshape(3)
+
+        return run
+
+    ours = posit_coplanar if planar else posit
+    out = {
+        "POSIT" if not planar else "coplanar POSIT": lambda P, p: _rt(ours(P, p, F_PX)),
+        "POSIT + refine" if not planar else "coplanar POSIT + refine": lambda P, p: _rt(
+            refine(ours(P, p, F_PX), P, p, F_PX)
+        ),
+        "SQPnP": cv(cv2.SOLVEPNP_SQPNP),
+        "EPnP + LM": cv(cv2.SOLVEPNP_EPNP, lm=True),
+    }
+    if planar:
+        out["IPPE"] = cv(cv2.SOLVEPNP_IPPE)
+    else:
+        out["ITERATIVE"] = cv(cv2.SOLVEPNP_ITERATIVE)
+    return out
+
+
+def _rt(pose):
+    return pose.R, pose.t
+
+
+def noise_sweep(trials: int, rng) -> list[str]:
+    lines = [
+        "| points | method | sigma (px) | mean rot err (deg) | mean pos err (cm) | gross failures | solve failed |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    # the top face in a plane frame: origin at the top-front-left corner, x along the front,
+    # y back into the box, z up (right-handed): box point = (x, 0.3, -y)
+    R_bp = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+    top = np.array([[0, 0, 0], [0.5, 0, 0], [0.5, 0.4, 0], [0, 0.4, 0.0]])
+    for planar in (False, True):
+        P = top if planar else CORNERS_5
+        label = "4 top corners (planar)" if planar else "5 corners"
+        views = [random_view(rng) for _ in range(trials)]
+        for name, solve in solvers(planar).items():
+            for sigma in (0.5, 1.0, 2.0):
+                rot, pos, gross, failed = [], [], 0, 0
+                for R, t in views:
+                    Rm, tm = (R @ R_bp, R @ np.array([0, 0.3, 0]) + t) if planar else (R, t)
+                    p = project(Rm, tm, P) + rng.normal(0, sigma, (len(P), 2))
+                    try:
+                        Re, te = solve(P.astype(np.float64), p.astype(np.float64))
+                    except (PoseError, cv2.error):
+                        failed += 1
+                        continue
+                    er = rot_err_deg(Re, Rm)
+                    ep = float(np.linalg.norm(-Re.T @ te + Rm.T @ tm)) * 100
+                    rot.append(er)
+                    pos.append(ep)
+                    gross += er > 10 or ep > 10
+                lines.append(
+                    f"| {label} | {name} | {sigma} | {np.mean(rot):.3f} | {np.mean(pos):.2f}"
+                    f" | {gross / trials:.1%} | {failed / trials:.1%} |"
+                )
+    return lines
+
+
+def speed(rng) -> list[str]:
+    lines = [
+        "| points | POSIT (µs) | POSIT + refine (µs) | SQPnP (µs) | POSIT / SQPnP | POSIT + refine / SQPnP |",
+        "|---|---|---|---|---|---|",
+    ]
+    K = np.array([[F_PX, 0, 0], [0, F_PX, 0], [0, 0, 1.0]])
+    for n in (5, 50):
+        P = rng.uniform([-0.3, -0.3, -0.3], [0.3, 0.3, 0.3], (n, 3)) if n > 5 else CORNERS_5
+        R, t = random_view(rng)
+        p = project(R, t, P) + rng.normal(0, 0.5, (n, 2))
+
+        def med(fn, k=300):
+            ts = []
+            for _ in range(k):
+                t0 = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t0)
+            return statistics.median(ts) * 1e6
+
+        a = med(lambda P=P, p=p: posit(P, p, F_PX))
+        b = med(lambda P=P, p=p: refine(posit(P, p, F_PX), P, p, F_PX))
+        c = med(lambda P=P, p=p: cv2.solvePnP(P, p, K, None, flags=cv2.SOLVEPNP_SQPNP))
+        lines.append(f"| {n} | {a:.0f} | {b:.0f} | {c:.0f} | {a / c:.2f} | {b / c:.2f} |")
+    return lines
+
+
+def simulated_flight(rng, refine_pose: bool) -> list[str]:
+    world = load_world("posit_lab.json")
+    cam = PinholeCamera(F_PX, F_PX, (W - 1) / 2, (H - 1) / 2, W, H)
+    rc = RayCaster(world, cam)
+    T_wb = box_to_world()
+    corners_w = (T_wb[:3, :3] @ CORNERS_5.T).T + T_wb[:3, 3]
+    T_vc = homogeneous(R_PIN_CV, np.zeros(3))  # camera on the vehicle: forward, at its centre
+    errs = []
+    n = 0
+    while n < 17:
+        pose = Pose(
+            rng.uniform(1.0, 2.4),
+            rng.uniform(-0.8, 0.8),
+            rng.uniform(0.2, 1.2),
+            math.radians(rng.uniform(-8, 8)),
+            math.radians(rng.uniform(-5, 15)),
+            0.0,
+        )
+        aim = math.atan2(-pose.y_m, 3.8 - pose.x_m)
+        pose = Pose(
+            pose.x_m,
+            pose.y_m,
+            pose.z_m,
+            pose.roll_rad,
+            pose.pitch_rad,
+            aim + math.radians(rng.uniform(-6, 6)),
+        )
+        body = pose.to_body(corners_w)  # pinhole frame = vehicle frame
+        cvp = body @ R_PIN_CV  # OpenCV camera coordinates
+        if np.any(cvp[:, 2] <= 0.3):
+            continue
+        truth_px = F_PX * cvp[:, :2] / cvp[:, 2:3]
+        if np.any(np.abs(truth_px) > [W / 2 - 12, H / 2 - 12]):
+            continue
+        img = rc.render(pose, 0.0, ImagingEffects(noise_std=2.0, blooming=False))
+        clicks = truth_px + rng.normal(0, 1.0, truth_px.shape)  # the operator's clicks
+        pts = (clicks + [(W - 1) / 2, (H - 1) / 2]).astype(np.float32).reshape(-1, 1, 2)
+        cv2.cornerSubPix(
+            img, pts, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.01)
+        )
+        meas = pts.reshape(-1, 2) - [(W - 1) / 2, (H - 1) / 2]
+        try:
+            est = posit(CORNERS_5, meas, F_PX)
+            if refine_pose:
+                est = refine(est, CORNERS_5, meas, F_PX)
+        except PoseError:
+            continue
+        T_wv = vehicle_in_world(T_wb, homogeneous(est.R, est.t), T_vc)
+        p_est, rpy_est = position_and_rpy(T_wv)
+        d = np.concatenate(
+            [
+                (p_est - pose.position_m) * 100,
+                np.degrees(
+                    [
+                        a - b
+                        for a, b in zip(
+                            rpy_est, (pose.roll_rad, pose.pitch_rad, pose.yaw_rad), strict=True
+                        )
+                    ]
+                ),
+            ]
+        )
+        d[3:] = (d[3:] + 180) % 360 - 180
+        errs.append(np.abs(d))
+        n += 1
+    e = np.array(errs)
+    name = "POSIT + refine" if refine_pose else "POSIT (the seed)"
+    rows = [
+        f"| {name}: maximum | " + " | ".join(f"{v:.2f}" for v in e.max(axis=0)) + " |",
+        f"| {name}: minimum | " + " | ".join(f"{v:.2f}" for v in e.min(axis=0)) + " |",
+        f"| {name}: mean | " + " | ".join(f"{v:.2f}" for v in e.mean(axis=0)) + " |",
+    ]
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--trials", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=7)
+    a = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(a.seed)
+    print(
+        "Table 1, simulated: errors of the quadrotor's pose, 17 random places, 5 clicked corners\n"
+    )
+    print("| | x (cm) | y (cm) | z (cm) | roll (deg) | pitch (deg) | yaw (deg) |")
+    print("|---|---|---|---|---|---|---|")
+    for line in simulated_flight(np.random.default_rng(a.seed), False) + simulated_flight(
+        np.random.default_rng(a.seed), True
+    ):
+        print(line)
+    print(
+        f"\nNoise sweep, {a.trials} random views per sigma (ITERATIVE needs >= 6 non-coplanar"
+        " points: with 5 it fails or falls into wrong minima, shown as it is)\n"
+    )
+    for line in noise_sweep(a.trials, rng):
+        print(line)
+    print("\nTime per solve (one core)\n")
+    for line in speed(rng):
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
