@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench eval lint chromium install install-test
+.PHONY: run test bench eval pose lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,8 +22,10 @@ $(VENV)/.installed-test: $(VENV)/.installed
 install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
+# Debian's chromium for the browser tests, opencv-doc for the real chessboard photographs
 chromium:
-	@command -v chromium >/dev/null 2>&1 || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium; }
+	@{ command -v chromium >/dev/null 2>&1 && [ -f /usr/share/doc/opencv-doc/examples/data/left01.jpg ]; } || \
+	  { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium opencv-doc; }
 
 run: $(VENV)/.installed
 	$(VENV)/bin/omniteleop $(ARGS)
@@ -41,6 +43,9 @@ bench: $(VENV)/.installed-test
 	$(PYTHON) -m venv .venv-peers
 	.venv-peers/bin/python -m pip install -q numpy opencv-contrib-python-headless
 	touch $@
+
+pose: $(VENV)/.installed-test
+	$(PY) -m tests.bench.pose_experiment
 
 eval: $(VENV)/.installed-test .venv-peers/.installed
 	$(PY) -m tests.bench.tracker_suite

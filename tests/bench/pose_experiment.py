@@ -122,7 +122,7 @@ def _rt(pose):
 
 def noise_sweep(trials: int, rng) -> list[str]:
     lines = [
-        "| points | method | sigma (px) | mean rot err (deg) | mean pos err (cm) | gross failures | solve failed |",
+        "| points | method | sigma (px) | mean rot err (deg) | median pos err (cm) | gross failures (> 10 deg or > 10 cm) | solve failed |",
         "|---|---|---|---|---|---|---|",
     ]
     # the top face in a plane frame: origin at the top-front-left corner, x along the front,
@@ -150,7 +150,7 @@ def noise_sweep(trials: int, rng) -> list[str]:
                     pos.append(ep)
                     gross += er > 10 or ep > 10
                 lines.append(
-                    f"| {label} | {name} | {sigma} | {np.mean(rot):.3f} | {np.mean(pos):.2f}"
+                    f"| {label} | {name} | {sigma} | {np.mean(rot):.3f} | {np.median(pos):.2f}"
                     f" | {gross / trials:.1%} | {failed / trials:.1%} |"
                 )
     return lines
