@@ -1,6 +1,7 @@
 """POSIT, coplanar POSIT, refinement, the transform chain, and real photographs."""
 
 import math
+import os
 from pathlib import Path
 
 import cv2
@@ -128,10 +129,11 @@ def test_transform_chain_round_trip():
 DATA = Path("/usr/share/doc/opencv-doc/examples/data")
 
 
-@pytest.mark.skipif(
-    not (DATA / "left01.jpg").exists(), reason="Debian's opencv-doc is not installed"
-)
 def test_real_chessboard_photographs_against_solvepnp():
+    if not (DATA / "left01.jpg").exists():
+        # make test installs Debian's opencv-doc; in CI its absence is a failure, not a skip
+        assert not os.environ.get("CI"), "opencv-doc is not installed: make test installs it"
+        pytest.skip("Debian's opencv-doc is not installed")
     fs = cv2.FileStorage(str(DATA / "left_intrinsics.yml"), cv2.FILE_STORAGE_READ)
     K = fs.getNode("camera_matrix").mat()
     D = fs.getNode("distortion_coefficients").mat()
