@@ -46,16 +46,22 @@ def test_drag_designates_and_estop_stops(console, page):
     # the panorama has arrived: the screenshot is not blank
     assert wait_for(lambda: ui.frames_shown > 5, 30)
     time.sleep(1.0)
+    client = next(iter(ui.server.get_clients().values()))
+    box = canvas.bounding_box()
     shot = page.screenshot()
     import cv2
 
     img = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_GRAYSCALE)
-    assert img.std() > 20, "page looks blank"
+    pano = ui.layout.panorama
+    (x0, y0), (x1, y1) = (
+        screen_of(ui, client, pano, px, py, box)
+        for px, py in ((0, 0), (pano.width_px - 1, pano.height_px - 1))
+    )
+    region = img[int(y0) + 2 : int(y1) - 2, int(x0) + 2 : int(x1) - 2]
+    assert region.size > 10000 and region.std() > 15, "the panorama looks blank"
     close = page.locator(".mantine-Notification-closeButton")
     for i in range(close.count()):
         close.nth(i).click()
-    client = next(iter(ui.server.get_clients().values()))
-    box = canvas.bounding_box()
     corners = poster_designation(vehicle.sim, "poster-astronaut")
     pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
     (x0, y0), (x1, y1) = pix.min(axis=0) - 1, pix.max(axis=0) + 1
