@@ -154,30 +154,8 @@ class OperatorUI:
         s.initial_camera.up = (0.0, -1.0, 0.0)
         s.initial_camera.fov = CAMERA_FOV_RAD
         L = self.layout
-        blank_p = np.zeros((self.panorama.height, self.panorama.width, 3), np.uint8)
-        blank_v = np.zeros((L.view.height_px, L.view.width_px, 3), np.uint8)
-        self.pano_handle = s.scene.add_image(
-            "/panorama",
-            blank_p,
-            L.panorama.width_px * L.panorama.units_per_px,
-            L.panorama.height_px * L.panorama.units_per_px,
-            format="jpeg",
-            jpeg_quality=80,
-            cast_shadow=False,
-            receive_shadow=False,
-            position=(*L.panorama.centre_xy, 0.0),
-        )
-        self.view_handle = s.scene.add_image(
-            "/view",
-            blank_v,
-            L.view.width_px * L.view.units_per_px,
-            L.view.height_px * L.view.units_per_px,
-            format="jpeg",
-            jpeg_quality=85,
-            cast_shadow=False,
-            receive_shadow=False,
-            position=(*L.view.centre_xy, 0.0),
-        )
+        self.pano_handle = self._add_plane("/panorama", L.panorama, 80)
+        self.view_handle = self._add_plane("/view", L.view, 85)
         self.status = s.gui.add_markdown("starting…")
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
@@ -201,6 +179,20 @@ class OperatorUI:
         s.scene.on_rect_select()(self._on_rect)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
+
+    def _add_plane(self, name: str, plane: ImagePlane, jpeg_quality: int):
+        blank = np.zeros((plane.height_px, plane.width_px, 3), np.uint8)
+        return self.server.scene.add_image(
+            name,
+            blank,
+            plane.width_px * plane.units_per_px,
+            plane.height_px * plane.units_per_px,
+            format="jpeg",
+            jpeg_quality=jpeg_quality,
+            cast_shadow=False,
+            receive_shadow=False,
+            position=(*plane.centre_xy, 0.0),
+        )
 
     def _on_disconnect(self, client) -> None:
         if not self.server.get_clients():  # nobody watching: no driving

@@ -404,6 +404,21 @@ def apply_homography(H: np.ndarray, pixels: Any) -> np.ndarray:
     return h[..., :2] / h[..., 2:3]
 
 
+def apply_maps(
+    image: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Bilinear remap through lookup maps; pixels mapped outside the image come out black."""
+    return cv2.remap(
+        image,
+        map_x,
+        map_y,
+        cv2.INTER_LINEAR,
+        dst=out,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+
+
 def lookup_maps(camera: Camera, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cv2.remap maps (float32) into a camera image for a grid of rays (H, W, 3).
 
@@ -434,15 +449,7 @@ class ViewLUT:
 
     def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The whole view remapped from a camera image (bilinear)."""
-        return cv2.remap(
-            image,
-            self.map_x,
-            self.map_y,
-            cv2.INTER_LINEAR,
-            dst=out,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
+        return apply_maps(image, self.map_x, self.map_y, out)
 
     def render_roi(
         self, image: np.ndarray, x0: int, y0: int, w: int, h: int, out: np.ndarray | None = None
@@ -450,15 +457,7 @@ class ViewLUT:
         """Only the sub-window [x0, x0+w) x [y0, y0+h) of the view (clipped to it)."""
         x0, y0 = max(0, x0), max(0, y0)
         x1, y1 = min(self.view.width, x0 + w), min(self.view.height, y0 + h)
-        return cv2.remap(
-            image,
-            self.map_x[y0:y1, x0:x1],
-            self.map_y[y0:y1, x0:x1],
-            cv2.INTER_LINEAR,
-            dst=out,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
+        return apply_maps(image, self.map_x[y0:y1, x0:x1], self.map_y[y0:y1, x0:x1], out)
 
     @property
     def nbytes(self) -> int:
@@ -551,12 +550,4 @@ class Panorama:
         return np.stack(np.broadcast_arrays(u, v), axis=-1)
 
     def render(self, image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        return cv2.remap(
-            image,
-            self.map_x,
-            self.map_y,
-            cv2.INTER_LINEAR,
-            dst=out,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
+        return apply_maps(image, self.map_x, self.map_y, out)
