@@ -333,10 +333,12 @@ class TemplateTracker:
         return (warped - np.float32(mean[0, 0])) * np.float32(1.0 / std) - self.T
 
     def _sane(self) -> bool:
-        det = float(np.linalg.det(self.A))
-        if not det > 0 or not np.all(np.isfinite(self.A)):
+        (a, b), (c, d) = self.A.tolist()
+        det = a * d - b * c
+        if not det > 0 or not math.isfinite(det):
             return False
-        return bool(self.lut.view.contains(self.b))
+        x, y = self.b.tolist()
+        return 0 <= x <= self.lut.view.width - 1 and 0 <= y <= self.lut.view.height - 1
 
     # ------------------------------------------------------ template updates
     def _designated_size(self) -> tuple[float, float]:
@@ -631,16 +633,14 @@ class TemplateTracker:
     ) -> TrackState:
         view = self.lut.view
         corners = self.designated_corners()
-        mids = (corners + np.roll(corners, -1, axis=0)) / 2  # top, right, bottom, left
-        px = np.vstack([corners, self.b[None], mids])
-        # view pixels -> unit rays in the vehicle frame, no checks: the per-frame path
-        cam = np.column_stack(
-            [
-                px[:, 0] - (view.width - 1) / 2.0,
-                px[:, 1] - (view.height - 1) / 2.0,
-                np.full(9, view.f),
-            ]
-        )
+        # corners, centre, edge midpoints (top, right, bottom, left) as camera-frame rays
+        cam = np.empty((9, 3))
+        cam[:4, :2] = corners
+        cam[4, :2] = self.b
+        cam[5:, :2] = (corners + corners[[1, 2, 3, 0]]) * 0.5
+        cam[:, 0] -= (view.width - 1) / 2.0
+        cam[:, 1] -= (view.height - 1) / 2.0
+        cam[:, 2] = view.f
         rays = cam @ view.rotation
         rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
         az_all = np.arctan2(rays[:, 1], rays[:, 0])
@@ -648,8 +648,8 @@ class TemplateTracker:
         m = rays[5:]
         # the larger of the angles across (left-right, top-bottom): the smaller cosine
         across = math.acos(max(-1.0, min(1.0, min(float(m[1] @ m[3]), float(m[0] @ m[2])))))
-        d = np.diff(corners[[0, 1, 0, 3]], axis=0)[[0, 2]]
-        size = (math.hypot(*d[0]), math.hypot(*d[1]))
+        (x0, y0), (x1, y1), _, (x3, y3) = corners.tolist()
+        size = (math.hypot(x1 - x0, y1 - y0), math.hypot(x3 - x0, y3 - y0))
         caz, cel = az_all[:4], el_all[:4]
         az, el = float(az_all[4]), float(el_all[4])
         return TrackState(
