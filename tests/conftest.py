@@ -1,7 +1,4 @@
-import math
-
 import numpy as np
-import pytest
 
 from drivers.sim.simulation import Simulation
 
@@ -12,8 +9,3 @@ def poster_designation(sim: Simulation, name: str) -> np.ndarray:
     tl_tr_br_bl = np.array([c[3], c[2], c[1], c[0]])
     az, el, _ = sim.direction_of(tl_tr_br_bl)
     return np.stack([az, el], axis=-1)
-
-
-@pytest.fixture
-def deg():
-    return math.degrees
