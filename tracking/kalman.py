@@ -34,6 +34,7 @@ class DirectionFilter:
         self.accel_var = accel_std_rad_s2**2
         self.stamp_s = stamp_s
         self._dt = -1.0
+        self._yaw_rate = 0.0
         self.updates = 1
         self._first = (azimuth_rad, elevation_rad, stamp_s)
 
@@ -48,7 +49,8 @@ class DirectionFilter:
                 dim=2, dt=dt, var=self.accel_var, block_size=2, order_by_dim=False
             )
             kf.B = np.array([[-dt], [0.0], [0.0], [0.0]])
-        kf.predict(u=np.array([yaw_rate_rad_s or 0.0]))
+        self._yaw_rate = yaw_rate_rad_s or 0.0
+        kf.predict(u=np.array([self._yaw_rate]))
         self.stamp_s = stamp_s
         return self.direction
 
@@ -59,7 +61,10 @@ class DirectionFilter:
         if self.updates == 1:  # bootstrap the rates from the first two frames
             a0, e0, t0 = self._first
             dt = max(1e-4, self.stamp_s - t0)
-            kf.x = np.array([az, elevation_rad, (az - a0) / dt, (elevation_rad - e0) / dt])
+            # the measured change holds the vehicle's own turn, which the control input
+            # already applies: the target's rate is what is left
+            rate = (az - a0) / dt + self._yaw_rate
+            kf.x = np.array([az, elevation_rad, rate, (elevation_rad - e0) / dt])
             kf.P = np.diag(
                 [
                     kf.R[0, 0],

@@ -67,6 +67,23 @@ def _plane_rank(M: np.ndarray) -> tuple[int, np.ndarray]:
     return rank, u
 
 
+THIN = 0.02  # spread across / along below this: treat the object as planar
+
+
+def _thinness(M: np.ndarray) -> float:
+    s = np.linalg.svd(M[1:] - M[0], compute_uv=False)
+    return float(s[2] / s[0]) if len(s) == 3 and s[0] > 0 else 0.0
+
+
+def _planar_object_matrix(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-2 pseudo-inverse of the spread and the plane's normal: the coplanar solver
+    needs I0, J0 in the plane, also when the points are only nearly coplanar."""
+    A = M[1:] - M[0]
+    U, s, vt = np.linalg.svd(A, full_matrices=False)
+    B = (vt[:2].T / s[:2]) @ U[:, :2].T
+    return B, vt[-1] if len(vt) == 3 else np.cross(vt[0], vt[1])
+
+
 def reprojection_rms(R, t, object_points, image_points, focal_px) -> float:
     Xc = np.asarray(object_points, float) @ np.asarray(R).T + np.asarray(t)
     p = focal_px * Xc[:, :2] / Xc[:, 2:3]
@@ -155,13 +172,13 @@ def posit_coplanar(
     """Coplanar POSIT: both poses a planar target allows; the better one (reprojection
     error) first, the other as `alternative`."""
     M, m, f = _inputs(object_points, image_points, focal_px)
-    rank, u = _plane_rank(M)
+    rank, _ = _plane_rank(M)
     if rank < 2:
         raise PoseError("object points are collinear: no pose")
-    if rank > 2:
+    if _thinness(M) >= 2.5 * THIN:
         raise PoseError("object points are not coplanar: use posit")
     A = M[1:] - M[0]
-    B = np.linalg.pinv(A)
+    B, u = _planar_object_matrix(M)
     results = []
     for branch in (1.0, -1.0):
         eps = np.zeros(len(M) - 1)
@@ -184,7 +201,7 @@ def posit_coplanar(
                 if s1 < 1e-12 or s2 < 1e-12:
                     continue
                 R, t = _finish(I, J, s1, s2, m[0], f, M[0])
-                if t[2] <= 0:
+                if not np.all(M @ R[2] + t[2] > 0):  # every point in front, not the origin
                     continue
                 candidates.append((reprojection_rms(R, t, M, m, f), R, t))
             if not candidates:
@@ -202,6 +219,8 @@ def posit_coplanar(
         raise PoseError("no pose puts the planar target in front of the camera")
     results.sort(key=lambda r: r[0])
     poses = [PoseResult(R, t, it, err, "posit_coplanar") for err, R, t, it in results]
+    if len(poses) == 2 and np.linalg.norm(poses[0].R - poses[1].R) < 1e-6:
+        poses = poses[:1]  # both branches found the same pose: no alternative
     if len(poses) == 2:
         return PoseResult(
             poses[0].R,
@@ -284,7 +303,9 @@ def solve_pose(object_points, image_points, focal_px, refine_pose: bool = True) 
     """Automatic choice: coplanar POSIT for planar targets, POSIT otherwise; then refine."""
     M, m, f = _inputs(object_points, image_points, focal_px)
     rank, _ = _plane_rank(M)
-    pose = posit_coplanar(M, m, f) if rank == 2 else posit(M, m, f)
+    if rank < 2:
+        raise PoseError("object points are collinear: no pose")
+    pose = posit_coplanar(M, m, f) if _thinness(M) < THIN else posit(M, m, f)
     if not refine_pose:
         return pose
     best = refine(pose, M, m, f)

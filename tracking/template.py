@@ -351,7 +351,8 @@ class TemplateTracker:
         sx = float(np.linalg.norm(self.A[:, 0]))
         sy = float(np.linalg.norm(self.A[:, 1]))
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
-        total = max(sx, sy) / self.ref_scale
+        dw, dh = self._designated_size()  # SAmax: against the first template
+        total = max(dw / self.first_size[0], dh / self.first_size[1])
         event = None
         if max(rx, ry) > p.max_growth or total > p.max_total_growth:
             event = "grew"
@@ -536,10 +537,12 @@ class TemplateTracker:
             bands = find_bloomed_columns(image)
         if bands and isinstance(self.camera, UnifiedCamera):
             image = suppress_blooming(image, self.camera.cx, self.camera.cy, None, bands)
+        scale = w["sectors"][0]["scale"] if w["sectors"] else 1.0
+        search_img = _lowpass(image, scale)  # the sectors sample at the template's spacing
         best = (-1.0, None)
         for sector in w["sectors"]:
             win = cv2.remap(
-                image,
+                search_img,
                 sector["map_x"],
                 sector["map_y"],
                 cv2.INTER_LINEAR,
@@ -567,19 +570,30 @@ class TemplateTracker:
                     ),
                 )
             )
-            A_old = self.A
+            saved = (self.A, self.b, self.lut)
+            # the template's own sampling (no re-cut here: the designated box D is kept)
             self.A = np.eye(2) * s
-            self.D = np.linalg.inv(self.A) @ A_old @ self.D
-            self._a_hist = []
             self.lut = lut
             self.b = lut.view.ray_to_pixel(ray)
-            az, el = ray_to_direction(ray)
-            self.kf = DirectionFilter(float(az), float(el), stamp_s)
-            self._last_good_s = stamp_s
-            self._last_residual = (self.params.max_residual / 2, stamp_s)
-            self.status = TRACKING
-            self._wide = None
-            status = TRACKING
+            # a correlation peak is not enough: refine and pass the normal acceptance test
+            R = self._search_samples(s)
+            raw, origin = self._roi(
+                self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2
+            )
+            residual = self._refine(_lowpass(raw, s), origin)
+            if residual <= p.max_residual and self._sane():
+                self._a_hist = []
+                az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+                self.kf = DirectionFilter(float(az), float(el), stamp_s)
+                self._last_good_s = stamp_s
+                self._last_residual = (residual, stamp_s)
+                self.status = TRACKING
+                self._wide = None
+                status = TRACKING
+            else:
+                self.A, self.b, self.lut = saved
+                status = LOST if stamp_s - w["since"] > p.wide_search_for_s else WIDE_SEARCH
+                self.status = status
         else:
             status = LOST if stamp_s - w["since"] > p.wide_search_for_s else WIDE_SEARCH
             self.status = status

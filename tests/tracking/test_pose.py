@@ -164,3 +164,19 @@ def test_real_chessboard_photographs_against_solvepnp():
         assert ours.reprojection_rms_px <= theirs + 1e-3, (path.name, ours, theirs)
         assert ours.reprojection_rms_px < 1.5  # left02's calibration fits worst: ~1.3 px
         assert ang < 0.05 and np.linalg.norm(ours.t - tv.reshape(3)) < 1e-3, (path.name, ang)
+
+
+def test_nearly_planar_targets_still_solve():
+    rng = np.random.default_rng(11)
+    base = np.array([[0, 0, 0], [0.5, 0, 0], [0.5, 0.4, 0], [0, 0.4, 0], [0.25, 0.1, 0.0]])
+    for wobble in (0.0, 1e-7, 1e-5, 1e-3):
+        P = base + np.column_stack([np.zeros((5, 2)), rng.normal(0, wobble, 5)])
+        fails = 0
+        for _ in range(20):
+            R = rotation_from_rpy(*rng.uniform(-0.6, 0.6, 3))
+            t = np.array([0.05, -0.05, rng.uniform(1.5, 3.0)])
+            p = _view(R, t, P, 500.0, rng, 0.3)
+            est = solve_pose(P, p, 500.0)
+            ang = math.degrees(math.acos(min(1.0, (np.trace(est.R.T @ R) - 1) / 2)))
+            fails += ang > 5
+        assert fails <= 2, (wobble, fails)

@@ -242,3 +242,14 @@ def test_ecc_aligner_recovers_the_same_warp():
     corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
     expected = (corners - c) @ A.T + c + np.array([5.3, -3.7])
     assert st.status == TRACKING and np.max(np.abs(st.corners_view_px - expected)) < 0.2
+
+
+def test_kalman_bootstrap_does_not_count_the_vehicles_turn_twice():
+    w = 0.5  # the vehicle turns left at 0.5 rad/s; the target itself stands still
+    f = DirectionFilter(0.3, 0.0, 0.0)
+    for k in range(1, 6):
+        t = k * 0.1
+        pred = f.predict(t, yaw_rate_rad_s=w)[0]
+        assert pred == pytest.approx(0.3 - w * t, abs=1e-3)
+        f.update(0.3 - w * t, 0.0)
+    assert f.rates_rad_s[0] == pytest.approx(0.0, abs=1e-3)
