@@ -177,7 +177,14 @@ class RayCaster:
         sm = t * uvn[..., 0] - np.float32(d @ s.u_axis)  # metres along u from the origin
         qm = t * uvn[..., 1] - np.float32(d @ s.v_axis)  # metres up v
         dsub = depth[y0:y1, x0:x1]
-        hit = (nr < 0) & (t < dsub) & (sm >= 0) & (sm <= s.width_m) & (qm >= 0) & (qm <= s.height_m)
+        # anti-aliased edges: each pixel's coverage from its distance to the nearest edge,
+        # in pixels (footprint t * pixel angle / |cos incidence|), so an edge moves smoothly
+        # across the image instead of in whole-pixel steps
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inside = np.minimum(np.minimum(sm, np.float32(s.width_m) - sm),
+                                np.minimum(qm, np.float32(s.height_m) - qm))
+            alpha = np.clip(inside * (-nr / (t * np.float32(self.pixel_angle))) + 0.5, 0, 1)
+        hit = (nr < 0) & (t < dsub) & (alpha > 0)
         if not hit.any():
             return
         su, sv = s.texture_scale
@@ -191,9 +198,12 @@ class RayCaster:
         vals = cv2.remap(s.texture.levels[k], mx, my, cv2.INTER_LINEAR, borderMode=border)
         if s.brightness != 1.0:
             vals = cv2.convertScaleAbs(vals, alpha=s.brightness)
+        isub = img[y0:y1, x0:x1]
+        base = isub.astype(np.float32)
+        blended = base + alpha * (vals.astype(np.float32) - base)
         hit_u8 = hit.view(np.uint8)
-        cv2.copyTo(vals, hit_u8, img[y0:y1, x0:x1])
-        cv2.copyTo(t, hit_u8, dsub)
+        cv2.copyTo((blended + 0.5).astype(np.uint8), hit_u8, isub)
+        cv2.copyTo(t, (hit & (alpha >= 0.5)).view(np.uint8), dsub)
 
     def _sun(
         self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray, blooming: bool
