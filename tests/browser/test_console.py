@@ -45,20 +45,30 @@ def test_drag_designates_and_estop_stops(console, page):
     canvas.wait_for(timeout=30000)
     # the panorama has arrived: the screenshot is not blank
     assert wait_for(lambda: ui.frames_shown > 5, 30)
-    time.sleep(1.0)
-    client = next(iter(ui.server.get_clients().values()))
-    box = canvas.bounding_box()
-    shot = page.screenshot()
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_GRAYSCALE)
     pano = ui.layout.panorama
-    (x0, y0), (x1, y1) = (
-        screen_of(ui, client, pano, px, py, box)
-        for px, py in ((0, 0), (pano.width_px - 1, pano.height_px - 1))
-    )
-    region = img[int(y0) + 2 : int(y1) - 2, int(x0) + 2 : int(x1) - 2]
+
+    def panorama_region():
+        """The panorama's part of a screenshot, through the client's current camera."""
+        client = next(iter(ui.server.get_clients().values()))
+        box = canvas.bounding_box()
+        img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_GRAYSCALE)
+        (x0, y0), (x1, y1) = (
+            screen_of(ui, client, pano, px, py, box)
+            for px, py in ((0, 0), (pano.width_px - 1, pano.height_px - 1))
+        )
+        return img[int(y0) + 2 : int(y1) - 2, int(x0) + 2 : int(x1) - 2]
+
+    # software WebGL on a loaded machine takes a while to show the first image: poll it
+    deadline = time.monotonic() + 30
+    region = panorama_region()
+    while region.std() <= 15 and time.monotonic() < deadline:
+        time.sleep(0.5)
+        region = panorama_region()
     assert region.size > 10000 and region.std() > 15, "the panorama looks blank"
+    client = next(iter(ui.server.get_clients().values()))
+    box = canvas.bounding_box()
     close = page.locator(".mantine-Notification-closeButton")
     for i in range(close.count()):
         close.nth(i).click()
