@@ -101,3 +101,48 @@ def test_corrupt_frame_is_a_one_line_error(smooth, tmp_path):
     )
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "000002.png" in r.stderr
+
+
+def test_other_cameras_and_views_work_unchanged(tmp_path):
+    """A sequence from another camera (xi = 0.8, 800 px) designated in another view
+    (f = 250, 240 x 180): the evaluator takes both from the files."""
+    scen = tmp_path / "other.json"
+    scen.write_text(
+        json.dumps(
+            {
+                "world": "street.json",
+                "rate_hz": 15,
+                "duration_s": 3,
+                "target": "poster-astronaut",
+                "camera": {
+                    "model": "unified",
+                    "xi": 0.8,
+                    "gamma": 230.0,
+                    "cx": 401.0,
+                    "cy": 397.5,
+                    "width": 800,
+                    "height": 800,
+                    "min_elevation_deg": -50.0,
+                    "max_elevation_deg": 30.0,
+                },
+                "script": [{"until_s": 3, "forward_m_s": 0.6, "yaw_rate_deg_s": 8}],
+            }
+        )
+    )
+    d = record(scen, tmp_path / "seq", progress=False)
+    seq = load_sequence(d)
+    # re-designate in a different view: the same target's corners, projected into it
+    from tracking.omnicam import VirtualView
+
+    az, el = np.radians(seq.truth.centre_deg[0])
+    view = VirtualView(float(az) + 0.05, float(el), 240, 180, 250.0)
+    c = np.radians(seq.truth.corners_deg[0])
+    px = view.ray_to_pixel(direction_to_ray(c[:, 0], c[:, 1]))
+    (x0, y0), (x1, y1) = px.min(axis=0), px.max(axis=0)
+    init = {"frame": 0, "view": view.to_dict(), "box": [x0, y0, x1 - x0, y1 - y0]}
+    (d / "init.json").write_text(json.dumps(init))
+    seq = load_sequence(d)
+    s = score_rows(seq, run_tracker(seq))
+    assert seq.camera.xi == 0.8 and seq.init.view.f == 250.0
+    assert s.centre_error_median_deg < 0.5, s
+    assert all(r["status"] == "tracking" for r in run_tracker(seq))
