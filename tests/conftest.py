@@ -9,3 +9,19 @@ def poster_designation(sim: Simulation, name: str) -> np.ndarray:
     tl_tr_br_bl = np.array([c[3], c[2], c[1], c[0]])
     az, el, _ = sim.direction_of(tl_tr_br_bl)
     return np.stack([az, el], axis=-1)
+
+
+def driving_session(poster: str = "poster-astronaut", steps: int = 20):
+    """A loopback vehicle and session already servoing to a poster."""
+    from app.intents import Designate
+    from app.session import Session
+    from drivers import open_vehicle
+
+    vehicle = open_vehicle("sim://skid-steer")
+    session = Session(vehicle, vehicle.camera)
+    session.step()
+    session.inbox.put(Designate(poster_designation(vehicle.sim, poster)))
+    for _ in range(steps):
+        session.step()
+    assert session.sent[-1][1].forward_m_s > 0
+    return vehicle, session

@@ -80,20 +80,18 @@ def suppress_blooming(
         vl = np.where(radial, vl_rad, vl_circ)
         vr = np.where(radial, vr_rad, vr_circ)
         vl, vr = np.nan_to_num(vl, nan=cy), np.nan_to_num(vr, nan=cy)
-        a = cv2.remap(
-            src,
-            np.full(u.shape, left, np.float32),
-            vl.astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        b = cv2.remap(
-            src,
-            np.full(u.shape, right, np.float32),
-            vr.astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        a, b = _column_at(src, left, vl), _column_at(src, right, vr)
         w = ((u - left) / (right - left)).astype(np.float32)
         out[r0:r1, band.u0 : band.u1] = np.clip(a * (1 - w) + b * w + 0.5, 0, 255).astype(out.dtype)
     return out
+
+
+def _column_at(src: np.ndarray, u: float, v: np.ndarray) -> np.ndarray:
+    """src sampled (bilinear) at column u and rows v."""
+    return cv2.remap(
+        src,
+        np.full(v.shape, u, np.float32),
+        v.astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )

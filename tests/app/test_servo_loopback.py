@@ -8,7 +8,7 @@ from app.intents import Designate, EStop
 from app.modes.servo import ServoParams
 from app.session import Session
 from drivers import open_vehicle
-from tests.conftest import poster_designation
+from tests.conftest import driving_session, poster_designation
 
 POSTER = "poster-astronaut"
 POSTER_HALF_WIDTH_M = 1.2
@@ -51,13 +51,8 @@ def test_drives_to_poster_and_stops_facing_it():
 
 
 def test_estop_stops_at_once_and_latches():
-    with open_vehicle("sim://skid-steer") as vehicle:
-        session = Session(vehicle, vehicle.camera)
-        session.step()
-        session.inbox.put(Designate(poster_designation(vehicle.sim, POSTER)))
-        for _ in range(30):
-            session.step()
-        assert session.sent[-1][1].forward_m_s > 0
+    vehicle, session = driving_session(POSTER, steps=30)
+    with vehicle:
         session.inbox.put(EStop())
         session.step()
         assert session.sent[-1][1].is_zero

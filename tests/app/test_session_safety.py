@@ -9,20 +9,9 @@ from app.intents import Designate, Inbox, SetSpeedLimit
 from app.session import Session
 from drivers import VelocityCommand, open_vehicle
 from drivers.errors import ConfigError, VehicleError
-from tests.conftest import poster_designation
+from tests.conftest import driving_session
 
 POSTER = "poster-astronaut"
-
-
-def driving_session():
-    vehicle = open_vehicle("sim://skid-steer")
-    session = Session(vehicle, vehicle.camera)
-    session.step()
-    session.inbox.put(Designate(poster_designation(vehicle.sim, POSTER)))
-    for _ in range(20):
-        session.step()
-    assert session.sent[-1][1].forward_m_s > 0
-    return vehicle, session
 
 
 def test_emergency_stop_from_another_thread_is_immediate_and_latched():
