@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench eval pose lint chromium install install-test
+.PHONY: run test bench bench-drivers eval pose lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,20 +22,31 @@ $(VENV)/.installed-test: $(VENV)/.installed
 install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
-# Debian's chromium for the browser tests, opencv-doc for the real chessboard photographs
+# Debian's chromium for the browser tests, opencv-doc for the real chessboard photographs,
+# node + npm for node-mavlink (an independent MAVLink decoder the driver is checked against)
 chromium:
-	@{ command -v chromium >/dev/null 2>&1 && [ -f /usr/share/doc/opencv-doc/examples/data/left01.jpg ]; } || \
-	  { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium opencv-doc; }
+	@{ command -v chromium >/dev/null 2>&1 && command -v npm >/dev/null 2>&1 && \
+	   [ -f /usr/share/doc/opencv-doc/examples/data/left01.jpg ]; } || \
+	  { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium opencv-doc nodejs npm; }
+
+NODE_MAVLINK := tests/drivers/node_mavlink
+$(NODE_MAVLINK)/node_modules/.installed: $(NODE_MAVLINK)/package-lock.json | chromium
+	cd $(NODE_MAVLINK) && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
 
 run: $(VENV)/.installed
 	$(VENV)/bin/omniteleop $(ARGS)
 
-test: $(VENV)/.installed-test chromium
+test: $(VENV)/.installed-test chromium $(NODE_MAVLINK)/node_modules/.installed
 	$(PY) -m pytest -q
 
 bench: $(VENV)/.installed-test
 	$(PY) -m tests.bench.bench_foundation
 	$(PY) -m tests.bench.bench_tracker
+	$(PY) -m tests.bench.bench_drivers
+
+bench-drivers: $(VENV)/.installed-test
+	$(PY) -m tests.bench.bench_drivers
 
 # OpenCV's contrib trackers (CSRT, KCF) live in their own venv: never beside
 # opencv-python-headless in the app's

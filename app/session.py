@@ -204,6 +204,7 @@ class Session:
         if isinstance(intent, EStop):
             self.emergency_stop(intent.source)
         elif isinstance(intent, Resume):
+            self.vehicle.clear_faults()  # the operator's deliberate act clears driver latches
             if self.estopped:
                 self._estop.clear()
                 self.mode_status = "idle"

@@ -5,6 +5,7 @@ from drivers.camera import CameraSource, Frame
 from drivers.errors import (
     CommandRejectedError,
     ConfigError,
+    UnsupportedCommandError,
     VehicleConnectionError,
     VehicleError,
     VehicleNotAvailableError,
@@ -26,5 +27,6 @@ __all__ = [
     "VehicleError",
     "VehicleNotAvailableError",
     "VehicleTimeoutError",
+    "UnsupportedCommandError",
     "open_vehicle",
 ]

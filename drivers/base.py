@@ -9,6 +9,7 @@ from __future__ import annotations
 import abc
 import math
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from tracking.frames import Pose
@@ -64,17 +65,28 @@ class Capabilities:
 
 @dataclass(frozen=True)
 class Telemetry:
-    """The latest state a vehicle reports. stamp_s is the vehicle's clock."""
+    """The latest state a vehicle reports, in the vehicle and world frames of the spec.
+
+    stamp_s is the driver's clock (simulated time for sim://, monotonic s otherwise).
+    pose is odometry or the autopilot's local position (world z up); link_age_s is the
+    time since anything valid was heard from the vehicle, link_quality the share of its
+    packets that arrived (1.0 when unknown). counters holds what was counted and ignored
+    (bad frames, unknown ids, rejected commands, stale-command stops...).
+    """
 
     stamp_s: float
     pose: Pose
     forward_m_s: float = 0.0
     yaw_rate_rad_s: float = 0.0
+    lateral_m_s: float = 0.0
+    vertical_m_s: float = 0.0
     battery_v: float = math.nan
     link_age_s: float = 0.0
+    link_quality: float = 1.0
     armed: bool = True
     mode: str = ""
     faults: tuple[str, ...] = field(default_factory=tuple)
+    counters: Mapping[str, int] = field(default_factory=dict)
     range_ahead_m: float | None = None
 
 
@@ -110,6 +122,38 @@ class Vehicle(abc.ABC):
     @abc.abstractmethod
     def telemetry(self) -> Telemetry: ...
 
+    # Optional commands. A vehicle that takes one lists it in capabilities.commands and
+    # overrides it; the others refuse with a typed error, never silently.
+    def arm(self) -> None:
+        """Arm the motors (air vehicles)."""
+        self._unsupported("arm")
+
+    def disarm(self) -> None:
+        """Disarm the motors (air vehicles)."""
+        self._unsupported("disarm")
+
+    def takeoff(self, alt_m: float) -> None:
+        """Climb to alt_m above the take-off point and hold there, ready for setpoints."""
+        self._unsupported("takeoff")
+
+    def land(self) -> None:
+        """Land where the vehicle is."""
+        self._unsupported("land")
+
+    def hold(self) -> None:
+        """Hold position (the autopilot's loiter)."""
+        self._unsupported("hold")
+
+    def clear_faults(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Clear latched faults (the operator's deliberate resume); no-op when none."""
+
+    def _unsupported(self, name: str) -> None:
+        from drivers.errors import UnsupportedCommandError
+
+        raise UnsupportedCommandError(
+            f"{type(self).__name__} does not take {name}()", origin=type(self).__name__
+        )
+
     def close(self) -> None:
         """Stop and release the vehicle; safe to call more than once."""
         with self._lock:
@@ -117,6 +161,8 @@ class Vehicle(abc.ABC):
                 return
             try:
                 self._send(STOP)
+            except ConnectionError:  # the link is gone: the vehicle's own deadman stops it
+                pass
             finally:
                 self._closed = True
                 self._close()

@@ -32,3 +32,7 @@ class CommandRejectedError(VehicleError):
         super().__init__(message)
         self.origin = origin
         self.result = result
+
+
+class UnsupportedCommandError(CommandRejectedError, NotImplementedError):
+    """This vehicle does not take that command at all (e.g. takeoff on a ground base)."""

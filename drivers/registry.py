@@ -18,6 +18,8 @@ ENTRY_POINT_GROUP = "omniteleop.vehicles"
 # scheme -> "module:function"; the function takes (netloc_and_path, **options)
 BUILTIN_SCHEMES = {
     "sim": "drivers.sim.vehicle:open_sim",
+    "can": "drivers.can_skid_steer:open_can",
+    "mavlink": "drivers.mavlink:open_mavlink",
 }
 
 

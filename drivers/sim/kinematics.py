@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.base import VelocityCommand
+from drivers.base import Capabilities, VelocityCommand
 from tracking.frames import Pose
 
 
@@ -33,7 +33,8 @@ class SkidSteerState:
     yaw_rate_rad_s: float = 0.0
 
 
-def _approach(value: float, target: float, max_step: float) -> float:
+def approach(value: float, target: float, max_step: float) -> float:
+    """value moved toward target by at most max_step (a rate limit)."""
     return value + max(-max_step, min(max_step, target - value))
 
 
@@ -43,8 +44,8 @@ def step_skid_steer(
     """Advance the planar state by dt_s under a command (clamped, rate-limited)."""
     v_goal = max(-p.max_forward_m_s, min(p.max_forward_m_s, cmd.forward_m_s))
     w_goal = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, cmd.yaw_rate_rad_s))
-    v = _approach(state.forward_m_s, v_goal, p.max_accel_m_s2 * dt_s)
-    w = _approach(state.yaw_rate_rad_s, w_goal, p.max_yaw_accel_rad_s2 * dt_s)
+    v = approach(state.forward_m_s, v_goal, p.max_accel_m_s2 * dt_s)
+    w = approach(state.yaw_rate_rad_s, w_goal, p.max_yaw_accel_rad_s2 * dt_s)
     yaw_mid = state.yaw_rad + 0.5 * w * dt_s
     return SkidSteerState(
         state.x_m + v * math.cos(yaw_mid) * dt_s,
@@ -79,3 +80,27 @@ def body_pose_on_terrain(state: SkidSteerState, height_fn, p: SkidSteerParams) -
     base = Pose(state.x_m, state.y_m, float(np.mean(z)), roll, pitch, state.yaw_rad)
     cam = base.to_world(np.array([0.0, 0.0, p.camera_height_m]))
     return Pose(float(cam[0]), float(cam[1]), float(cam[2]), roll, pitch, state.yaw_rad)
+
+
+class SkidSteerBody:
+    """The skid-steer as a Simulation body: its state, step and pose."""
+
+    kind = "skid-steer"
+
+    def __init__(self, params: SkidSteerParams) -> None:
+        self.params = params
+
+    def initial(self, x_m: float, y_m: float, yaw_rad: float) -> SkidSteerState:
+        return SkidSteerState(x_m, y_m, yaw_rad)
+
+    def step(self, state: SkidSteerState, cmd: VelocityCommand, dt_s: float) -> SkidSteerState:
+        return step_skid_steer(state, cmd, dt_s, self.params)
+
+    def pose(self, state: SkidSteerState, height_fn) -> Pose:
+        return body_pose_on_terrain(state, height_fn, self.params)
+
+    def capabilities(self, command_timeout_s: float) -> Capabilities:
+        p = self.params
+        return Capabilities(
+            "ground", p.max_forward_m_s, p.max_yaw_rate_rad_s, command_timeout_s=command_timeout_s
+        )

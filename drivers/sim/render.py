@@ -181,8 +181,10 @@ class RayCaster:
         # in pixels (footprint t * pixel angle / |cos incidence|), so an edge moves smoothly
         # across the image instead of in whole-pixel steps
         with np.errstate(divide="ignore", invalid="ignore"):
-            inside = np.minimum(np.minimum(sm, np.float32(s.width_m) - sm),
-                                np.minimum(qm, np.float32(s.height_m) - qm))
+            inside = np.minimum(
+                np.minimum(sm, np.float32(s.width_m) - sm),
+                np.minimum(qm, np.float32(s.height_m) - qm),
+            )
             alpha = np.clip(inside * (-nr / (t * np.float32(self.pixel_angle))) + 0.5, 0, 1)
         hit = (nr < 0) & (t < dsub) & (alpha > 0)
         if not hit.any():

@@ -12,12 +12,7 @@ import threading
 import numpy as np
 
 from drivers.base import STOP, VelocityCommand
-from drivers.sim.kinematics import (
-    SkidSteerParams,
-    SkidSteerState,
-    body_pose_on_terrain,
-    step_skid_steer,
-)
+from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import Scenario
 from tracking.frames import Pose
@@ -33,17 +28,22 @@ class Simulation:
         params: SkidSteerParams | None = None,
         command_timeout_s: float = 0.5,
         seed: int = 0,
+        body=None,
     ) -> None:
         self.scenario = scenario
         self.world = scenario.world
-        self.params = params or SkidSteerParams(camera_height_m=scenario.camera_height_m)
+        # the body: SkidSteerBody (default) or QuadrotorBody; anything with initial/step/pose
+        self.body = body or SkidSteerBody(
+            params or SkidSteerParams(camera_height_m=scenario.camera_height_m)
+        )
+        self.params = self.body.params
         self.dt_s = 1.0 / scenario.rate_hz
         self.command_timeout_s = command_timeout_s
         self.renderer = RayCaster(self.world, scenario.camera, seed=seed)
         self._lock = threading.Lock()
         self.t_s = 0.0
         self.frame_index = 0
-        self.state = SkidSteerState(
+        self.state = self.body.initial(
             scenario.start_xy_m[0], scenario.start_xy_m[1], scenario.start_yaw_rad
         )
         self._command = STOP
@@ -74,13 +74,21 @@ class Simulation:
     def step(self) -> None:
         cmd = self.active_command()
         with self._lock:
-            self.state = step_skid_steer(self.state, cmd, self.dt_s, self.params)
+            self.state = self.body.step(self.state, cmd, self.dt_s)
             self.t_s += self.dt_s
             self.frame_index += 1
 
     def pose(self) -> Pose:
         """True pose of the vehicle frame (camera viewpoint) in the world."""
-        return body_pose_on_terrain(self.state, self.world.ground_height, self.params)
+        return self.body.pose(self.state, self.world.ground_height)
+
+    def apply(self, action) -> None:
+        """Replace the state by action(state) under the lock (flight actions: arm, land...).
+
+        action may raise ValueError to refuse; the state is then unchanged.
+        """
+        with self._lock:
+            self.state = action(self.state)
 
     def render(self) -> np.ndarray:
         s = self.scenario

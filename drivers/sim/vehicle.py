@@ -1,14 +1,24 @@
-"""sim://skid-steer: the loopback vehicle, which is also its own camera."""
+"""sim://skid-steer and sim://quadrotor: loopback vehicles that are also their own camera."""
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
-from drivers.base import Capabilities, Telemetry, Vehicle, VelocityCommand
+from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.camera import CameraSource, Frame
+from drivers.errors import CommandRejectedError, ConfigError, VehicleNotAvailableError
+from drivers.sim import quadrotor as quad
+from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
+from drivers.sim.quadrotor import QuadrotorBody, QuadrotorParams
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
+from tracking.frames import Pose
+from tracking.omnicam import PinholeCamera
+
+SIM_BODIES = ("skid-steer", "quadrotor")
+FORWARD_PINHOLE = PinholeCamera(500.0, 500.0, 319.5, 239.5, 640, 480)
 
 
 class SimCamera(CameraSource):
@@ -41,7 +51,10 @@ class SimCamera(CameraSource):
 
 
 class SimVehicle(Vehicle):
-    """A skid-steer base in the loopback world. It stops by itself on stale commands."""
+    """A vehicle in the loopback world (skid-steer or quadrotor) that is also its camera.
+
+    It stops by itself on stale commands (simulated-time deadman).
+    """
 
     def __init__(
         self,
@@ -49,34 +62,74 @@ class SimVehicle(Vehicle):
         realtime: bool = False,
         command_timeout_s: float = 0.5,
         seed: int = 0,
+        body: str = "skid-steer",
+        camera: str = "omni",
     ) -> None:
         super().__init__()
-        self.sim = Simulation(
-            load_scenario(scenario), command_timeout_s=command_timeout_s, seed=seed
-        )
-        p = self.sim.params
-        self.capabilities = Capabilities(
-            "ground", p.max_forward_m_s, p.max_yaw_rate_rad_s, command_timeout_s=command_timeout_s
-        )
+        sc = load_scenario(scenario)
+        if camera == "forward":  # a forward pinhole at the body origin
+            sc = replace(sc, camera=FORWARD_PINHOLE, camera_mount=Pose())
+        elif camera != "omni":
+            raise ConfigError(f"sim://{body}: camera must be omni or forward, got {camera!r}")
+        if body == "quadrotor":
+            model = QuadrotorBody(QuadrotorParams())
+        else:
+            model = SkidSteerBody(SkidSteerParams(camera_height_m=sc.camera_height_m))
+        self.sim = Simulation(sc, command_timeout_s=command_timeout_s, seed=seed, body=model)
+        self.capabilities = model.capabilities(command_timeout_s)
         self.camera = SimCamera(self.sim, realtime)
-        self.kind = "sim://skid-steer"
+        self.kind = f"sim://{body}"
+        self._refused = 0
 
     def _send(self, cmd: VelocityCommand) -> None:
+        if not cmd.is_zero and not getattr(self.sim.state, "flying", True):
+            self._refused += 1  # a quadrotor on the ground takes no velocity setpoints
         self.sim.set_command(cmd)
 
     def telemetry(self) -> Telemetry:
         s = self.sim
         st = s.state
+        air = self.capabilities.kind == "air"
+        faults = ("on the ground: velocity setpoints ignored",) if air and not st.flying else ()
         return Telemetry(
             stamp_s=s.t_s,
             pose=s.pose(),
             forward_m_s=st.forward_m_s,
             yaw_rate_rad_s=st.yaw_rate_rad_s,
-            battery_v=25.2,
+            lateral_m_s=getattr(st, "lateral_m_s", 0.0),
+            vertical_m_s=getattr(st, "vz_m_s", 0.0),
+            battery_v=25.2 if not air else 16.4,
             link_age_s=0.0,
-            armed=True,
-            mode="sim",
+            armed=getattr(st, "armed", True),
+            mode=getattr(st, "phase", "sim"),
+            faults=faults,
+            counters={"stale_stops": s.timeouts, "refused_setpoints": self._refused},
         )
+
+    # flight commands (quadrotor only; the skid-steer refuses them through the base)
+    def _flight(self, name: str, action) -> None:
+        if self.capabilities.kind != "air":
+            self._unsupported(name)
+        try:
+            self.sim.apply(action)
+        except ValueError as exc:
+            raise CommandRejectedError(f"{name} refused: {exc}", origin=self.kind) from exc
+
+    def arm(self) -> None:
+        self._flight("arm", lambda st: quad.arm(st, True))
+
+    def disarm(self) -> None:
+        self._flight("disarm", lambda st: quad.arm(st, False))
+
+    def takeoff(self, alt_m: float) -> None:
+        self._flight("takeoff", lambda st: quad.takeoff(st, float(alt_m), self.sim.params))
+
+    def land(self) -> None:
+        self._flight("land", quad.land)
+
+    def hold(self) -> None:
+        self.sim.set_command(STOP)
+        self._flight("hold", quad.hold)
 
 
 def open_sim(
@@ -85,12 +138,13 @@ def open_sim(
     realtime: bool | str = False,
     command_timeout_s: float | str = 0.5,
     seed: int | str = 0,
+    camera: str = "omni",
 ) -> SimVehicle:
-    from drivers.errors import ConfigError, VehicleNotAvailableError
-
-    if kind != "skid-steer":
+    if kind not in SIM_BODIES:
         raise VehicleNotAvailableError(
-            f"sim://{kind}: unknown simulated vehicle (available: sim://skid-steer)"
+            f"sim://{kind}: unknown simulated vehicle (available: "
+            + ", ".join(f"sim://{b}" for b in SIM_BODIES)
+            + ")"
         )
     rt = realtime if isinstance(realtime, bool) else str(realtime).lower() in ("1", "true", "yes")
     try:
@@ -100,4 +154,4 @@ def open_sim(
         raise ConfigError(f"sim://{kind}: bad option: {exc}") from exc
     if not math.isfinite(timeout) or not 0 < timeout <= 5.0:
         raise ConfigError(f"sim://{kind}: command_timeout_s must be in (0, 5] s, got {timeout}")
-    return SimVehicle(scenario, rt, timeout, seed_i)
+    return SimVehicle(scenario, rt, timeout, seed_i, body=kind, camera=str(camera))

@@ -195,3 +195,51 @@ def test_posters_move_with_their_box_and_occluders_occlude():
         sim.step()
         hidden.append(not sim.visible(centre))
     assert 3 <= sum(hidden) <= 40  # the walker crosses the line of sight for a while
+
+
+# ------------------------------------------------------------------ sim://quadrotor
+def test_quadrotor_flies_tilts_the_right_way_and_lands_disarmed():
+    from drivers import CommandRejectedError
+
+    with open_vehicle("sim://quadrotor?camera=forward") as v:
+        assert v.capabilities.kind == "air" and v.camera.model.width == 640
+        v.send(VelocityCommand(1.0))
+        v.camera.read()
+        assert v.sim.state.phase == "landed" and v.telemetry().counters["refused_setpoints"] == 1
+        with pytest.raises(CommandRejectedError, match="not armed"):
+            v.takeoff(2.0)
+        v.arm()
+        v.takeoff(2.0)
+        for _ in range(90):
+            v.camera.read()
+        assert v.sim.state.phase == "flying"
+        assert v.telemetry().pose.z_m == pytest.approx(2.0, abs=0.03)
+        v.send(VelocityCommand(2.0, yaw_rate_rad_s=0.0))
+        v.camera.read()
+        v.camera.read()
+        assert v.telemetry().pose.pitch_rad > 0.1  # accelerating forward: nose down (REP-103)
+        v.send(VelocityCommand(0.0, 2.0))
+        v.camera.read()
+        v.camera.read()
+        assert v.telemetry().pose.roll_rad < -0.05  # accelerating left: left side down
+        with pytest.raises(CommandRejectedError, match="in flight"):
+            v.disarm()
+        v.land()
+        for _ in range(150):
+            v.camera.read()
+        t = v.telemetry()
+        assert t.mode == "landed" and not t.armed
+        assert t.pose.z_m == pytest.approx(v.sim.params.rest_height_m)
+
+
+def test_quadrotor_stops_by_itself_on_stale_commands():
+    with open_vehicle("sim://quadrotor") as v:
+        v.arm()
+        v.takeoff(1.0)
+        while v.sim.state.phase != "flying":
+            v.camera.read()
+        v.send(VelocityCommand(1.0))
+        for _ in range(45):  # 3 s of simulated time, no new command
+            v.camera.read()
+        assert abs(v.sim.state.forward_m_s) < 1e-6
+        assert v.telemetry().counters["stale_stops"] == 1

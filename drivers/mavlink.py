@@ -1,0 +1,501 @@
+"""mavlink://<pymavlink connection>?autopilot=ardupilot|px4: a quadrotor over MAVLink 2.
+
+    mavlink://udpin:127.0.0.1:14550?autopilot=ardupilot
+    mavlink://tcp:127.0.0.1:5760?autopilot=px4
+
+The driver waits for the vehicle's heartbeat, sends a GCS heartbeat at 1 Hz, asks for its
+telemetry with SET_MESSAGE_INTERVAL, and streams velocity + yaw-rate setpoints
+(SET_POSITION_TARGET_LOCAL_NED, body frame) at rate_hz from its own thread. The command
+in force goes to zero when the app stops sending for command_timeout_s: it never relies
+on ArduPilot's 3 s GUID_TIMEOUT. No heartbeat for link_timeout_s is a lost link: the
+driver says so and streams zeros, and after the link comes back it stays stopped until
+the operator's clear_faults(). COMMAND_ACK results become typed errors naming who
+answered. Frames and conventions: drivers/mavlink_codec.py.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter, deque
+
+from drivers.base import STOP, Capabilities, Telemetry, Vehicle, VelocityCommand
+from drivers.errors import (
+    CommandRejectedError,
+    ConfigError,
+    VehicleConnectionError,
+    VehicleTimeoutError,
+)
+from drivers.link import LinkMonitor
+from drivers.mavlink_codec import (
+    ARDUPILOT_MODE_IDS,
+    RESULT_NAMES,
+    VELOCITY_YAW_RATE_MASK,
+    body_ned_velocity,
+    mavlink,
+    mode_name,
+    ned_from_world,
+    ned_rpy_from_world,
+    rpy_from_ned,
+    world_from_ned,
+)
+from drivers.sim.quadrotor import FLIGHT_COMMANDS
+from drivers.streaming import SetpointStream
+from tracking.frames import Pose
+
+GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
+TELEMETRY_HZ = {  # message id -> rate asked for
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+}
+PX4_OFFBOARD = 6
+PX4_AUTO, PX4_LOITER, PX4_RTL, PX4_LAND = 4, 3, 5, 6
+PX4_PRESTREAM_S = 1.2  # PX4 wants setpoints for > 1 s before it enters OFFBOARD
+
+
+class MavlinkQuadrotor(Vehicle):
+    def __init__(
+        self,
+        connection: str,
+        autopilot: str = "ardupilot",
+        rate_hz: float = 20.0,
+        command_timeout_s: float = 0.5,
+        link_timeout_s: float = 3.0,
+        heartbeat_timeout_s: float = 10.0,
+        ack_timeout_s: float = 1.5,
+        max_horizontal_m_s: float = 3.0,
+        max_vertical_m_s: float = 1.0,
+        max_yaw_rate_rad_s: float = 1.5,
+        source_system: int = 255,
+    ) -> None:
+        super().__init__()
+        from pymavlink import mavutil
+
+        if autopilot not in ("ardupilot", "px4"):
+            raise ConfigError(f"autopilot must be ardupilot or px4, got {autopilot!r}")
+        self.autopilot = autopilot
+        self.kind = f"mavlink://{connection}?autopilot={autopilot}"
+        self.capabilities = Capabilities(
+            "air",
+            max_horizontal_m_s,
+            max_yaw_rate_rad_s,
+            max_horizontal_m_s,
+            max_vertical_m_s,
+            command_timeout_s,
+            FLIGHT_COMMANDS,
+        )
+        self.ack_timeout_s = ack_timeout_s
+        self.counters: Counter[str] = Counter()
+        self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
+        self.link = LinkMonitor(link_timeout_s)
+        self.packets = LinkMonitor(math.inf)  # sequence numbers of everything heard
+        self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, sysid/compid)
+        self._ack_cv = threading.Condition()
+        self._state_lock = threading.Lock()
+        self._hb = None
+        self._att = None
+        self._pos = None
+        self._battery_v = math.nan
+        self._boot = time.monotonic()
+        self._next_gcs_heartbeat = 0.0
+        self._climb_to_m: float | None = None
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        try:
+            self.conn = mavutil.mavlink_connection(
+                connection,
+                source_system=source_system,
+                source_component=GCS_COMPONENT,
+                dialect="common",
+                autoreconnect=True,
+            )
+        except Exception as exc:  # pymavlink raises OSError, socket errors, ValueError...
+            raise VehicleConnectionError(f"{self.kind}: cannot open: {exc}") from exc
+        if not self.conn.mavlink20():
+            self.conn.close()
+            raise VehicleConnectionError("pymavlink was loaded for MAVLink 1: set MAVLINK20=1")
+        self.target_system = 0
+        self.target_component = 0
+        try:
+            self._wait_for_vehicle(heartbeat_timeout_s)
+        except BaseException:
+            self.conn.close()
+            raise
+        self._rx = threading.Thread(target=self._read_loop, name="mavlink-rx", daemon=True)
+        self._rx.start()
+        self.stream = SetpointStream(self._emit, rate_hz, command_timeout_s, name="mavlink-tx")
+        self.stream.start()
+        self._stream_started = time.monotonic()
+        for msg_id, hz in TELEMETRY_HZ.items():
+            try:
+                self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+            except (CommandRejectedError, VehicleTimeoutError) as exc:
+                self.counters["interval_refused"] += 1  # telemetry comes at its default rate
+                self.statustext.append((time.monotonic(), 4, f"message interval: {exc}"))
+
+    # ------------------------------------------------------------------ link
+    def _write(self, fn, *args) -> None:
+        with self._write_lock:
+            fn(*args)
+
+    def _gcs_heartbeat(self) -> None:
+        self._write(
+            self.conn.mav.heartbeat_send,
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink.MAV_STATE_ACTIVE,
+        )
+
+    def _wait_for_vehicle(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self._gcs_heartbeat()  # udpin learns nothing until the vehicle talks; tcp/udpout do
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if msg is None or msg.type == mavlink.MAV_TYPE_GCS:
+                continue
+            # pymavlink leaves target_component at 0: take the autopilot's own
+            self.target_system = msg.get_srcSystem()
+            self.target_component = msg.get_srcComponent()
+            self._on_message(msg)
+            return
+        raise VehicleTimeoutError(f"{self.kind}: no vehicle heartbeat within {timeout_s} s")
+
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            except Exception:  # a broken packet pymavlink could not even wrap
+                self.counters["receive_errors"] += 1
+                time.sleep(0.01)
+                continue
+            if msg is not None:
+                self._on_message(msg)
+
+    def _on_message(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.counters["bad_packets"] += 1
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src[0] != self.target_system:
+            self.counters["other_systems"] += 1
+            return
+        self.packets.heard(src, msg.get_seq())
+        if kind == "HEARTBEAT":
+            if src[1] != self.target_component:
+                return  # a camera or gimbal of the same system
+            self.link.heard()
+            with self._state_lock:
+                self._hb = msg
+        elif kind == "ATTITUDE":
+            with self._state_lock:
+                self._att = msg
+        elif kind == "LOCAL_POSITION_NED":
+            with self._state_lock:
+                self._pos = msg
+        elif kind == "SYS_STATUS":
+            if msg.voltage_battery != 65535:
+                self._battery_v = msg.voltage_battery / 1000.0
+        elif kind == "BATTERY_STATUS":
+            if math.isnan(self._battery_v) and msg.voltages[0] != 65535:
+                self._battery_v = msg.voltages[0] / 1000.0
+        elif kind == "STATUSTEXT":
+            self.statustext.append((time.monotonic(), msg.severity, msg.text))
+        elif kind == "COMMAND_ACK":
+            with self._ack_cv:
+                self._acks[msg.command] = (msg.result, src)
+                self._ack_cv.notify_all()
+
+    # ------------------------------------------------------------- commands
+    def _command(self, command: int, *params: float, retries: int = 3) -> None:
+        """COMMAND_LONG with retries; raises CommandRejectedError / VehicleTimeoutError."""
+        p = list(params) + [0.0] * (7 - len(params))
+        name = (
+            mavlink.enums["MAV_CMD"][command].name
+            if command in mavlink.enums["MAV_CMD"]
+            else str(command)
+        )
+        for confirmation in range(retries):
+            with self._ack_cv:
+                self._acks.pop(command, None)
+            self._write(
+                self.conn.mav.command_long_send,
+                self.target_system,
+                self.target_component,
+                command,
+                confirmation,
+                *p,
+            )
+            deadline = time.monotonic() + self.ack_timeout_s
+            with self._ack_cv:
+                while True:
+                    ack = self._acks.get(command)
+                    if ack is not None and ack[0] == mavlink.MAV_RESULT_IN_PROGRESS:
+                        deadline = time.monotonic() + self.ack_timeout_s
+                        self._acks.pop(command)
+                        ack = None
+                    if ack is not None:
+                        break
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._ack_cv.wait(left)
+            if ack is None:
+                self.counters["ack_timeouts"] += 1
+                continue
+            result, (sysid, compid) = ack
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                return
+            self.counters["commands_rejected"] += 1
+            raise CommandRejectedError(
+                f"{name} rejected by {self.autopilot} {sysid}/{compid}: "
+                f"{RESULT_NAMES.get(result, result)}",
+                origin=f"{self.autopilot} {sysid}/{compid}",
+                result=RESULT_NAMES.get(result, result),
+            )
+        raise VehicleTimeoutError(f"{name}: no COMMAND_ACK from the vehicle after {retries} tries")
+
+    def set_mode(self, name: str) -> None:
+        """Switch the autopilot's mode by name (GUIDED, LOITER... / OFFBOARD, AUTO.LAND...)."""
+        if self.autopilot == "ardupilot":
+            if name not in ARDUPILOT_MODE_IDS:
+                raise ConfigError(f"unknown ArduCopter mode {name!r}")
+            self._command(
+                mavlink.MAV_CMD_DO_SET_MODE,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                ARDUPILOT_MODE_IDS[name],
+            )
+        else:
+            table = {
+                "OFFBOARD": (PX4_OFFBOARD, 0),
+                "AUTO.LOITER": (PX4_AUTO, PX4_LOITER),
+                "AUTO.RTL": (PX4_AUTO, PX4_RTL),
+                "AUTO.LAND": (PX4_AUTO, PX4_LAND),
+            }
+            if name not in table:
+                raise ConfigError(f"unknown PX4 mode {name!r}")
+            main, sub = table[name]
+            self._command(
+                mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub
+            )
+
+    @property
+    def mode(self) -> str:
+        with self._state_lock:
+            hb = self._hb
+        return mode_name(self.autopilot, hb.custom_mode) if hb is not None else ""
+
+    @property
+    def armed(self) -> bool:
+        with self._state_lock:
+            hb = self._hb
+        return bool(hb and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def velocity_mode(self) -> None:
+        """Enter the mode that takes velocity setpoints: GUIDED, or OFFBOARD after the
+        setpoint stream has run long enough for PX4 to accept it."""
+        if self.autopilot == "ardupilot":
+            self.set_mode("GUIDED")
+            return
+        wait = PX4_PRESTREAM_S - (time.monotonic() - self._stream_started)
+        if wait > 0:
+            time.sleep(wait)
+        self.set_mode("OFFBOARD")
+
+    def arm(self) -> None:
+        self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def disarm(self) -> None:
+        self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+
+    def takeoff(self, alt_m: float) -> None:
+        """Velocity mode, arm, climb to alt_m above the take-off point (returns at once)."""
+        alt = float(alt_m)
+        if not (math.isfinite(alt) and 0.3 <= alt <= 100):
+            raise ConfigError(f"takeoff altitude must be in [0.3, 100] m, got {alt_m}")
+        self.velocity_mode()
+        if not self.armed:
+            self.arm()
+        if self.autopilot == "ardupilot":
+            self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
+        else:  # PX4's NAV_TAKEOFF wants AMSL; in OFFBOARD climb with setpoints instead
+            self._climb_to_m = alt
+
+    def land(self) -> None:
+        self._climb_to_m = None
+        self.set_mode("LAND" if self.autopilot == "ardupilot" else "AUTO.LAND")
+
+    def hold(self) -> None:
+        self._climb_to_m = None
+        self.set_mode("LOITER" if self.autopilot == "ardupilot" else "AUTO.LOITER")
+
+    def rtl(self) -> None:
+        self.set_mode("RTL" if self.autopilot == "ardupilot" else "AUTO.RTL")
+
+    def send_vision_pose(
+        self,
+        pose: Pose,
+        covariance: list[float] | None = None,
+        stamp_us: int | None = None,
+        reset_counter: int = 0,
+    ) -> None:
+        """VISION_POSITION_ESTIMATE of the vehicle in the world frame of the module doc.
+
+        covariance: the 21-element upper triangle of the 6x6 (x y z roll pitch yaw, NED);
+        None sends it as unknown (NaN first element), as the message defines.
+        """
+        cov = [math.nan] + [0.0] * 20 if covariance is None else [float(c) for c in covariance]
+        if len(cov) != 21:
+            raise ValueError("covariance must have 21 elements")
+        n, e, d = ned_from_world(pose.x_m, pose.y_m, pose.z_m)
+        r, p, y = ned_rpy_from_world(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
+        usec = int(stamp_us if stamp_us is not None else (time.monotonic() - self._boot) * 1e6)
+        self._write(
+            self.conn.mav.vision_position_estimate_send, usec, n, e, d, r, p, y, cov, reset_counter
+        )
+
+    # -------------------------------------------------------------- stream
+    def _emit(self, cmd: VelocityCommand) -> None:
+        now = time.monotonic()
+        if now >= self._next_gcs_heartbeat:
+            self._next_gcs_heartbeat = now + 1.0
+            self._gcs_heartbeat()
+        if not self.link.ok_to_move():
+            if not cmd.is_zero:
+                self.counters["held_link_lost"] += 1
+            cmd = STOP
+        if self._climb_to_m is not None and self.link.ok_to_move():  # PX4 take-off in OFFBOARD
+            with self._state_lock:
+                pos = self._pos
+            height = -pos.z if pos is not None else 0.0
+            if height >= self._climb_to_m - 0.05:
+                self._climb_to_m = None
+            else:
+                up = min(self.capabilities.max_vertical_m_s, 1.0 * (self._climb_to_m - height))
+                cmd = VelocityCommand(vertical_m_s=max(0.2, up))
+        vx, vy, vz, r = body_ned_velocity(
+            cmd.forward_m_s, cmd.lateral_m_s, cmd.vertical_m_s, cmd.yaw_rate_rad_s
+        )
+        frame = (
+            mavlink.MAV_FRAME_BODY_OFFSET_NED
+            if self.autopilot == "ardupilot"
+            else mavlink.MAV_FRAME_BODY_NED
+        )
+        self._write(
+            self.conn.mav.set_position_target_local_ned_send,
+            int((now - self._boot) * 1000) & 0xFFFFFFFF,
+            self.target_system,
+            self.target_component,
+            frame,
+            VELOCITY_YAW_RATE_MASK,
+            0.0,
+            0.0,
+            0.0,
+            vx,
+            vy,
+            vz,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            r,
+        )
+
+    def _send(self, cmd: VelocityCommand) -> None:
+        self.stream.set(cmd)  # a changed command (a stop too) goes out at once
+
+    def telemetry(self) -> Telemetry:
+        with self._state_lock:
+            hb, att, pos = self._hb, self._att, self._pos
+        faults = []
+        if not self.link.up():
+            faults.append(f"link lost: no heartbeat for {self.link.age_s():.1f} s")
+        elif self.link.lost_latched:
+            faults.append("link was lost: resume to fly on")
+        now = time.monotonic()
+        faults += [
+            f"vehicle: {t}"
+            for ts, sev, t in self.statustext
+            if sev <= mavlink.MAV_SEVERITY_ERROR and now - ts < 10.0
+        ]
+        roll = pitch = yaw = 0.0
+        yaw_rate = 0.0
+        if att is not None:
+            roll, pitch, yaw = rpy_from_ned(att.roll, att.pitch, att.yaw)
+            yaw_rate = -att.yawspeed
+        x = y = z = 0.0
+        fwd = left = up = 0.0
+        if pos is not None:
+            x, y, z = world_from_ned(pos.x, pos.y, pos.z)
+            psi = -yaw  # NED heading
+            fwd = pos.vx * math.cos(psi) + pos.vy * math.sin(psi)
+            left = -(-pos.vx * math.sin(psi) + pos.vy * math.cos(psi))
+            up = -pos.vz
+        counters = Counter(self.counters)
+        counters["stale_stops"] = self.stream.stale_stops
+        counters["link_losses"] = self.link.losses
+        counters["packets_missed"] = self.packets.missed
+        counters["receive_errors_pymavlink"] = getattr(self.conn.mav, "total_receive_errors", 0)
+        return Telemetry(
+            stamp_s=now,
+            pose=Pose(x, y, z, roll, pitch, yaw),
+            forward_m_s=fwd,
+            yaw_rate_rad_s=yaw_rate,
+            lateral_m_s=left,
+            vertical_m_s=up,
+            battery_v=self._battery_v,
+            link_age_s=self.link.age_s(),
+            link_quality=self.packets.quality(),
+            armed=bool(hb and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+            mode=mode_name(self.autopilot, hb.custom_mode) if hb else "",
+            faults=tuple(faults),
+            counters=dict(counters),
+        )
+
+    def clear_faults(self) -> None:
+        self.link.clear()
+
+    def _close(self) -> None:
+        self.stream.close(final=STOP)
+        self._stop.set()
+        self._rx.join(timeout=1.0)
+        self.conn.close()
+
+
+def open_mavlink(where: str, autopilot: str = "ardupilot", **options) -> MavlinkQuadrotor:
+    known = {
+        "rate_hz": float,
+        "command_timeout_s": float,
+        "link_timeout_s": float,
+        "heartbeat_timeout_s": float,
+        "ack_timeout_s": float,
+        "max_horizontal_m_s": float,
+        "max_vertical_m_s": float,
+        "max_yaw_rate_rad_s": float,
+        "source_system": int,
+    }
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"mavlink:// does not take {', '.join(unknown)} (it takes: "
+            f"autopilot, {', '.join(known)})"
+        )
+    values = {k: known[k](v) for k, v in options.items()}
+    for k, v in values.items():
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"mavlink://: {k} must be positive, got {v}")
+    if values.get("link_timeout_s", 3.0) < 1.5:
+        raise ConfigError("mavlink://: link_timeout_s must be >= 1.5 s (heartbeats come at 1 Hz)")
+    if values.get("rate_hz", 20.0) < 10.0:
+        raise ConfigError("mavlink://: rate_hz must be >= 10 (ArduPilot and PX4 want a stream)")
+    if not where or ":" not in where:
+        raise ConfigError(
+            f"mavlink://{where}: expected a pymavlink connection such as "
+            "udpin:127.0.0.1:14550 or tcp:127.0.0.1:5760"
+        )
+    return MavlinkQuadrotor(where, autopilot=autopilot, **values)
