@@ -81,9 +81,9 @@ class AgilexProfile(CanProfile):
 
     def periodic_frames(self, now_s: float) -> list[Frame]:
         # a base that fell back to standby (after its own timeout or a reboot) is put
-        # under CAN control again; remote control (3) wins and is left alone
+        # under CAN control again; remote control (3) and another host on UART (2) win
         mode = self._control_mode
-        if mode in (0, 2) and now_s - self._last_enable_s > REENABLE_PERIOD_S:
+        if mode == 0 and now_s - self._last_enable_s > REENABLE_PERIOD_S:
             self._last_enable_s = now_s
             self.counters["reenables"] += 1
             return [self._enable()]

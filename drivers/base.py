@@ -7,8 +7,10 @@ x forward, y left, z up; yaw rate positive turning left.
 from __future__ import annotations
 
 import abc
+import atexit
 import math
 import threading
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -90,6 +92,20 @@ class Telemetry:
     range_ahead_m: float | None = None
 
 
+_OPEN: weakref.WeakSet[Vehicle] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all_at_exit() -> None:
+    # driver threads are daemons: without this a process that exits (or dies of an
+    # exception) would leave a bus's last setpoint to the vehicle's own timeout, if any
+    for v in list(_OPEN):
+        try:
+            v.close()
+        except Exception:  # exiting anyway: one vehicle must not keep the others moving
+            pass
+
+
 class Vehicle(abc.ABC):
     """Abstract vehicle. Public methods are written once here over private hooks."""
 
@@ -98,6 +114,7 @@ class Vehicle(abc.ABC):
     def __init__(self) -> None:
         self._closed = False
         self._lock = threading.Lock()
+        _OPEN.add(self)
 
     def send(self, cmd: VelocityCommand) -> VelocityCommand:
         """Send a setpoint, clamped to the vehicle's limits; returns what was sent."""
@@ -111,10 +128,14 @@ class Vehicle(abc.ABC):
         return sent
 
     def stop(self) -> None:
-        """Command zero velocity now."""
+        """Command zero velocity now. Never raises for a dead link (the E-stop calls it):
+        the link's fault shows in telemetry and the vehicle's own deadman takes over."""
         with self._lock:
             if not self._closed:
-                self._send(STOP)
+                try:
+                    self._send(STOP)
+                except ConnectionError:
+                    pass
 
     @abc.abstractmethod
     def _send(self, cmd: VelocityCommand) -> None: ...

@@ -78,6 +78,10 @@ class CanProfile(abc.ABC):
         """Extra frames to send with this tick (requests, re-enables)."""
         return []
 
+    def ready_to_move(self, now_s: float) -> bool:
+        """False while part of the base cannot follow a command (then zero goes out)."""
+        return True
+
     @abc.abstractmethod
     def clear_fault_frames(self) -> list[Frame]: ...
 
@@ -117,7 +121,7 @@ class CanSkidSteer(Vehicle):
         profile: CanProfile,
         url: str,
         command_timeout_s: float = 0.5,
-        feedback_timeout_s: float = 0.5,
+        feedback_timeout_s: float = 1.0,
         connect_timeout_s: float = 2.0,
         clock=time.monotonic,
     ) -> None:
@@ -145,7 +149,10 @@ class CanSkidSteer(Vehicle):
             self.link.close()
             raise
         self.stream = SetpointStream(
-            self._emit, profile.rate_hz, command_timeout_s, name=f"can-{profile.name}-tx"
+            self._emit,
+            profile.rate_hz,
+            self.capabilities.command_timeout_s,  # the profile may cap it (AgileX: 0.5 s)
+            name=f"can-{profile.name}-tx",
         )
         self.stream.start()
 
@@ -158,14 +165,16 @@ class CanSkidSteer(Vehicle):
         return known
 
     def _emit(self, cmd: VelocityCommand) -> None:
-        if not cmd.is_zero and not self.monitor.ok_to_move():
+        if not cmd.is_zero and not (
+            self.monitor.ok_to_move() and self.profile.ready_to_move(self._clock())
+        ):
             self.counters["held_no_feedback"] += 1
             cmd = STOP
         for f in self.profile.motion_frames(cmd) + self.profile.periodic_frames(self._clock()):
             self.link.send(*f)
 
     def _send(self, cmd: VelocityCommand) -> None:
-        if self.link.dead is not None:
+        if self.link.dead is not None and not cmd.is_zero:
             raise VehicleConnectionError(f"{self.kind}: CAN bus is down: {self.link.dead}")
         self.stream.set(cmd)  # a changed command (a stop too) goes out at once
 
@@ -179,9 +188,10 @@ class CanSkidSteer(Vehicle):
             faults.append(f"no feedback from the base for {self.monitor.age_s():.1f} s")
         elif self.monitor.lost_latched:
             faults.append("feedback was lost: resume to drive again")
-        counters = Counter(self.link.counters)
-        counters.update(self.profile.counters)
-        counters.update(self.counters)
+        counters = Counter(dict(self.link.counters))  # copies: other threads add keys
+        counters.update(dict(self.profile.counters))
+        counters.update(dict(self.counters))
+        counters["emit_errors"] = self.stream.emit_errors
         counters["stale_stops"] = self.stream.stale_stops
         counters["send_errors"] = self.link.counters["send_errors"]
         counters["link_losses"] = self.monitor.losses
@@ -222,7 +232,7 @@ def open_can(
     profile: str = "agilex",
     bitrate: int | str | None = None,
     command_timeout_s: float | str = 0.5,
-    feedback_timeout_s: float | str = 0.5,
+    feedback_timeout_s: float | str = 1.0,
     connect_timeout_s: float | str = 2.0,
     **profile_options,
 ) -> CanSkidSteer:

@@ -20,7 +20,7 @@ CAN_ERR_BUSOFF = 0x00000040
 CAN_ERR_BUSERROR = 0x00000080
 CAN_ERR_CRTL = 0x00000004
 
-DEAD_AFTER_FAILURES = 20  # consecutive failed reads or sends before the bus is called dead
+DEAD_AFTER_FAILURES = 20  # consecutive failed reads before the bus is called dead
 
 
 def open_bus(interface: str, channel: str, bitrate: int, **kwargs):
@@ -56,7 +56,6 @@ class CanLink:
         self.dead: BaseException | None = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
-        self._send_failures = 0
         self._thread = threading.Thread(target=self._run, name=f"{name}-rx", daemon=True)
         self._thread.start()
 
@@ -75,12 +74,10 @@ class CanLink:
             with self._send_lock:
                 self.bus.send(msg, timeout=0.05)
         except (self._can.CanError, OSError, ValueError) as exc:
+            # counted, never fatal by itself (a full transmit queue is transient); the bus
+            # is called dead only when the device fails under the reader
             self.counters["send_errors"] += 1
-            self._send_failures += 1
-            if self._send_failures >= DEAD_AFTER_FAILURES:
-                self.dead = exc
             raise VehicleConnectionError(f"CAN send failed: {exc}") from exc
-        self._send_failures = 0
         self.counters["frames_sent"] += 1
 
     def _run(self) -> None:
@@ -106,6 +103,9 @@ class CanLink:
                 if failures >= DEAD_AFTER_FAILURES or self._stop.is_set():
                     self.dead = exc
                     return
+                continue
+            except Exception:  # e.g. a frame cut short on a byte stream (struct.error)
+                self.counters["malformed_frames"] += 1
                 continue
             if msg is None:
                 continue

@@ -16,6 +16,7 @@ answered. Frames and conventions: drivers/mavlink_codec.py.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections import Counter, deque
@@ -70,6 +71,7 @@ class MavlinkQuadrotor(Vehicle):
         max_vertical_m_s: float = 1.0,
         max_yaw_rate_rad_s: float = 1.5,
         source_system: int = 255,
+        baud: int = 57600,
     ) -> None:
         super().__init__()
         from pymavlink import mavutil
@@ -110,7 +112,8 @@ class MavlinkQuadrotor(Vehicle):
                 source_system=source_system,
                 source_component=GCS_COMPONENT,
                 dialect="common",
-                autoreconnect=True,
+                baud=baud,
+                autoreconnect=False,  # its reconnect blocks every writer for seconds
             )
         except Exception as exc:  # pymavlink raises OSError, socket errors, ValueError...
             raise VehicleConnectionError(f"{self.kind}: cannot open: {exc}") from exc
@@ -119,27 +122,45 @@ class MavlinkQuadrotor(Vehicle):
             raise VehicleConnectionError("pymavlink was loaded for MAVLink 1: set MAVLINK20=1")
         self.target_system = 0
         self.target_component = 0
+        self._pos_s = -math.inf
+        self._ap_takeoff: tuple[float, float] | None = None  # ArduPilot: (alt m, deadline)
+        self._climb_deadline = 0.0
         try:
             self._wait_for_vehicle(heartbeat_timeout_s)
         except BaseException:
-            self.conn.close()
+            self._close_conn()
             raise
         self._rx = threading.Thread(target=self._read_loop, name="mavlink-rx", daemon=True)
         self._rx.start()
         self.stream = SetpointStream(self._emit, rate_hz, command_timeout_s, name="mavlink-tx")
         self.stream.start()
         self._stream_started = time.monotonic()
-        for msg_id, hz in TELEMETRY_HZ.items():
-            try:
-                self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
-            except (CommandRejectedError, VehicleTimeoutError) as exc:
-                self.counters["interval_refused"] += 1  # telemetry comes at its default rate
-                self.statustext.append((time.monotonic(), 4, f"message interval: {exc}"))
+        try:
+            for msg_id, hz in TELEMETRY_HZ.items():
+                try:
+                    self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+                except (CommandRejectedError, VehicleTimeoutError) as exc:
+                    self.counters["interval_refused"] += 1  # it comes at its default rate
+                    self.statustext.append((time.monotonic(), 4, f"message interval: {exc}"))
+        except BaseException:  # e.g. Ctrl-C: leave no thread streaming behind
+            self.close()
+            raise
 
     # ------------------------------------------------------------------ link
     def _write(self, fn, *args) -> None:
+        """Send one packet; a failing socket is counted, never blocks or raises (the
+        heartbeat watch reports a dead link)."""
         with self._write_lock:
-            fn(*args)
+            try:
+                fn(*args)
+            except (OSError, AttributeError, ValueError):
+                self.counters["write_errors"] += 1
+
+    def _close_conn(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:  # a half-dead socket: nothing more to release
+            pass
 
     def _gcs_heartbeat(self) -> None:
         self._write(
@@ -156,8 +177,23 @@ class MavlinkQuadrotor(Vehicle):
         while time.monotonic() < deadline:
             self._gcs_heartbeat()  # udpin learns nothing until the vehicle talks; tcp/udpout do
             msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if msg is None or msg.type == mavlink.MAV_TYPE_GCS:
+            # the autopilot's own heartbeat, not a GCS's, a camera's or a companion's
+            if (
+                msg is None
+                or msg.type == mavlink.MAV_TYPE_GCS
+                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+            ):
                 continue
+            want = {
+                "ardupilot": mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                "px4": mavlink.MAV_AUTOPILOT_PX4,
+            }[self.autopilot]
+            if msg.autopilot != want:
+                raise ConfigError(
+                    f"{self.kind}: the vehicle's autopilot is "
+                    f"{mavlink.enums['MAV_AUTOPILOT'][msg.autopilot].name}, not "
+                    f"{self.autopilot} (its modes would be misread): fix ?autopilot="
+                )
             # pymavlink leaves target_component at 0: take the autopilot's own
             self.target_system = msg.get_srcSystem()
             self.target_component = msg.get_srcComponent()
@@ -169,12 +205,11 @@ class MavlinkQuadrotor(Vehicle):
         while not self._stop.is_set():
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
-            except Exception:  # a broken packet pymavlink could not even wrap
+                if msg is not None:
+                    self._on_message(msg)
+            except Exception:  # a broken packet, a dropped socket: counted; the watch decides
                 self.counters["receive_errors"] += 1
                 time.sleep(0.01)
-                continue
-            if msg is not None:
-                self._on_message(msg)
 
     def _on_message(self, msg) -> None:
         kind = msg.get_type()
@@ -198,6 +233,7 @@ class MavlinkQuadrotor(Vehicle):
         elif kind == "LOCAL_POSITION_NED":
             with self._state_lock:
                 self._pos = msg
+                self._pos_s = time.monotonic()
         elif kind == "SYS_STATUS":
             if msg.voltage_battery != 65535:
                 self._battery_v = msg.voltage_battery / 1000.0
@@ -207,6 +243,9 @@ class MavlinkQuadrotor(Vehicle):
         elif kind == "STATUSTEXT":
             self.statustext.append((time.monotonic(), msg.severity, msg.text))
         elif kind == "COMMAND_ACK":
+            to = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+            if to[0] not in (0, self.conn.mav.srcSystem) or to[1] not in (0, GCS_COMPONENT):
+                return  # another GCS's answer
             with self._ack_cv:
                 self._acks[msg.command] = (msg.result, src)
                 self._ack_cv.notify_all()
@@ -305,7 +344,15 @@ class MavlinkQuadrotor(Vehicle):
         wait = PX4_PRESTREAM_S - (time.monotonic() - self._stream_started)
         if wait > 0:
             time.sleep(wait)
-        self.set_mode("OFFBOARD")
+        deadline = time.monotonic() + 3.0
+        while True:  # PX4 answers TEMPORARILY_REJECTED until it trusts the stream
+            try:
+                self.set_mode("OFFBOARD")
+                return
+            except CommandRejectedError as exc:
+                if exc.result != "TEMPORARILY_REJECTED" or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.3)
 
     def arm(self) -> None:
         self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -321,10 +368,32 @@ class MavlinkQuadrotor(Vehicle):
         self.velocity_mode()
         if not self.armed:
             self.arm()
+        # ArduCopter drops a take-off when a velocity setpoint arrives: the stream pauses
+        # (heartbeats go on) until the altitude is reached or the climb should be over
+        deadline = time.monotonic() + alt / 0.2 + 5.0
         if self.autopilot == "ardupilot":
-            self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
+            self._ap_takeoff = (alt, deadline)
+            try:
+                self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
+            except BaseException:
+                self._ap_takeoff = None
+                raise
         else:  # PX4's NAV_TAKEOFF wants AMSL; in OFFBOARD climb with setpoints instead
+            if time.monotonic() - self._pos_s > 0.5:
+                raise CommandRejectedError(
+                    "takeoff refused: no fresh LOCAL_POSITION_NED to climb by",
+                    origin="omniteleop",
+                    result="NO_POSITION",
+                )
+            self._climb_deadline = deadline
             self._climb_to_m = alt
+
+    def stop(self) -> None:
+        """Zero velocity now, also during a take-off: PX4's climb ends, and ArduCopter,
+        taking the zero setpoint, ends its take-off and holds where it is."""
+        self._climb_to_m = None
+        self._ap_takeoff = None
+        super().stop()
 
     def land(self) -> None:
         self._climb_to_m = None
@@ -369,14 +438,28 @@ class MavlinkQuadrotor(Vehicle):
             if not cmd.is_zero:
                 self.counters["held_link_lost"] += 1
             cmd = STOP
+        with self._state_lock:
+            pos, pos_age = self._pos, now - self._pos_s
+        if not cmd.is_zero and (self._ap_takeoff or self._climb_to_m is not None):
+            # the operator drives: the take-off ends where it is (ArduCopter does the same
+            # with any setpoint), as stop() does
+            self._ap_takeoff = self._climb_to_m = None
+            self.counters["takeoff_ended_by_command"] += 1
+        if self._ap_takeoff is not None:
+            alt, deadline = self._ap_takeoff
+            done = pos_age < 0.5 and -pos.z >= alt - 0.05 and abs(pos.vz) < 0.1
+            if done or now > deadline:
+                self._ap_takeoff = None
+            else:
+                return  # no setpoint while ArduCopter takes off
         if self._climb_to_m is not None and self.link.ok_to_move():  # PX4 take-off in OFFBOARD
-            with self._state_lock:
-                pos = self._pos
-            height = -pos.z if pos is not None else 0.0
-            if height >= self._climb_to_m - 0.05:
+            if pos_age > 0.5 or now > self._climb_deadline:
+                self._climb_to_m = None  # climbing blind or too long: stop the climb
+                self.counters["climb_aborted"] += 1
+            elif -pos.z >= self._climb_to_m - 0.05:
                 self._climb_to_m = None
             else:
-                up = min(self.capabilities.max_vertical_m_s, 1.0 * (self._climb_to_m - height))
+                up = min(self.capabilities.max_vertical_m_s, self._climb_to_m + pos.z)
                 cmd = VelocityCommand(vertical_m_s=max(0.2, up))
         vx, vy, vz, r = body_ned_velocity(
             cmd.forward_m_s, cmd.lateral_m_s, cmd.vertical_m_s, cmd.yaw_rate_rad_s
@@ -420,7 +503,7 @@ class MavlinkQuadrotor(Vehicle):
         now = time.monotonic()
         faults += [
             f"vehicle: {t}"
-            for ts, sev, t in self.statustext
+            for ts, sev, t in list(self.statustext)
             if sev <= mavlink.MAV_SEVERITY_ERROR and now - ts < 10.0
         ]
         roll = pitch = yaw = 0.0
@@ -436,8 +519,9 @@ class MavlinkQuadrotor(Vehicle):
             fwd = pos.vx * math.cos(psi) + pos.vy * math.sin(psi)
             left = -(-pos.vx * math.sin(psi) + pos.vy * math.cos(psi))
             up = -pos.vz
-        counters = Counter(self.counters)
+        counters = Counter(dict(self.counters))
         counters["stale_stops"] = self.stream.stale_stops
+        counters["emit_errors"] = self.stream.emit_errors
         counters["link_losses"] = self.link.losses
         counters["packets_missed"] = self.packets.missed
         counters["receive_errors_pymavlink"] = getattr(self.conn.mav, "total_receive_errors", 0)
@@ -461,10 +545,16 @@ class MavlinkQuadrotor(Vehicle):
         self.link.clear()
 
     def _close(self) -> None:
+        flying = self.armed and self.link.up()
         self.stream.close(final=STOP)
+        if flying:  # never leave it in GUIDED / OFFBOARD with nobody streaming
+            try:
+                self.hold()
+            except (CommandRejectedError, VehicleTimeoutError, ConfigError):
+                self.counters["hold_on_close_failed"] += 1
         self._stop.set()
         self._rx.join(timeout=1.0)
-        self.conn.close()
+        self._close_conn()
 
 
 def open_mavlink(where: str, autopilot: str = "ardupilot", **options) -> MavlinkQuadrotor:
@@ -478,6 +568,7 @@ def open_mavlink(where: str, autopilot: str = "ardupilot", **options) -> Mavlink
         "max_vertical_m_s": float,
         "max_yaw_rate_rad_s": float,
         "source_system": int,
+        "baud": int,
     }
     unknown = sorted(set(options) - set(known))
     if unknown:
@@ -493,9 +584,11 @@ def open_mavlink(where: str, autopilot: str = "ardupilot", **options) -> Mavlink
         raise ConfigError("mavlink://: link_timeout_s must be >= 1.5 s (heartbeats come at 1 Hz)")
     if values.get("rate_hz", 20.0) < 10.0:
         raise ConfigError("mavlink://: rate_hz must be >= 10 (ArduPilot and PX4 want a stream)")
-    if not where or ":" not in where:
+    if os.path.exists("/" + where):  # mavlink:///dev/ttyACM0?baud=57600: a serial port
+        where = "/" + where
+    elif not where or ":" not in where:
         raise ConfigError(
-            f"mavlink://{where}: expected a pymavlink connection such as "
-            "udpin:127.0.0.1:14550 or tcp:127.0.0.1:5760"
+            f"mavlink://{where}: expected a pymavlink connection such as udpin:127.0.0.1:14550,"
+            " tcp:127.0.0.1:5760, or a serial port as mavlink:///dev/ttyACM0?baud=57600"
         )
     return MavlinkQuadrotor(where, autopilot=autopilot, **values)

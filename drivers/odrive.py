@@ -21,6 +21,7 @@ AXIS_IDLE, AXIS_CLOSED_LOOP = 1, 8
 CONTROL_VELOCITY, INPUT_PASSTHROUGH, INPUT_VEL_RAMP = 2, 1, 2
 AXIS_ERRORS = {0x1: "invalid state", 0x800: "watchdog timer expired"}  # same in all 0.5.x
 VBUS_PERIOD_S = 1.0
+AXIS_FEEDBACK_TIMEOUT_S = 0.3  # estimates come every 10 ms, heartbeats every 100 ms
 
 
 def can_id(node: int, cmd: int) -> int:
@@ -85,6 +86,7 @@ class ODriveProfile(CanProfile):
         self._vel_rev_s = [0.0, 0.0]
         self._state = BaseState(mode="unknown")
         self._last_vbus_s = -math.inf
+        self._fed_s = [-math.inf, -math.inf]  # last heartbeat or estimate, per axis
 
     def capabilities(self, command_timeout_s: float) -> Capabilities:
         return Capabilities(
@@ -134,6 +136,8 @@ class ODriveProfile(CanProfile):
         side = self.nodes.index(node)
         if remote or cmd not in (HEARTBEAT, ENCODER_ESTIMATES, GET_VBUS_VOLTAGE):
             return True  # another host's command to our axes, or a request: not feedback
+        if cmd != GET_VBUS_VOLTAGE:
+            self._fed_s[side] = now_s
         if cmd == GET_VBUS_VOLTAGE:
             if not data:
                 return True  # a request seen on the bus
@@ -193,6 +197,13 @@ class ODriveProfile(CanProfile):
             "faults": tuple(faults),
             "mode": "closed loop" if closed else "idle",
         }
+
+    def ready_to_move(self, now_s: float) -> bool:
+        """Both axes heard lately, in closed loop, without errors: one wheel never drives
+        alone."""
+        with self.lock:
+            fresh = all(now_s - t < AXIS_FEEDBACK_TIMEOUT_S for t in self._fed_s)
+            return fresh and self._state.enabled
 
     def state(self) -> BaseState:
         with self.lock:

@@ -60,5 +60,9 @@ def open_vehicle(url: str, **options) -> Vehicle:
         return func(where, **query)
     except ConfigError:
         raise
-    except (TypeError, ValueError) as exc:
+    except TypeError as exc:
+        if "argument" not in str(exc):  # a bug in the driver, not an option
+            raise
+        raise ConfigError(f"bad option for {parts.scheme}:// in {url!r}: {exc}") from exc
+    except ValueError as exc:  # an option that does not convert (int("x"), float("")...)
         raise ConfigError(f"bad option for {parts.scheme}:// in {url!r}: {exc}") from exc

@@ -58,7 +58,7 @@ class SetpointStream:
             changed = cmd != self._in_force_locked()
             self._cmd = cmd
             self._stamp = self._clock()
-            if changed:
+            if changed or cmd.is_zero:  # a stop always goes out now, even if the thread stalls
                 self._tick_locked()
 
     def in_force(self) -> VelocityCommand:

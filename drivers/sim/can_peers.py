@@ -263,6 +263,7 @@ class ODrivePairPeer(CanPeer):
         self.last_heard = [time.monotonic()] * 2
         self._next_hb = 0.0
         self._pending_vbus: list[int] = []
+        self.muted: set[int] = set()  # nodes that stopped answering (a cut cable)
 
     def on_frame(self, msg, now: float) -> None:
         node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
@@ -352,7 +353,7 @@ class ODrivePairPeer(CanPeer):
         while self._pending_vbus:
             n = self._pending_vbus.pop()
             out.append((n << 5 | 0x17, self.db.encode_message(0x17, {"vbus_voltage": self.vbus_v})))
-        return out
+        return [f for f in out if f[0] >> 5 not in self.muted]
 
 
 # ------------------------------------------------------- python-can serial framing on TCP

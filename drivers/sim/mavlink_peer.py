@@ -100,6 +100,7 @@ class MavlinkQuadrotorPeer:
         deny_arm: bool = False,
         garbage_every_s: float = 0.0,
         px4_stream_rule: bool = True,
+        no_position: bool = False,
     ) -> None:
         self.conn = mavutil.mavlink_connection(
             connection, source_system=system_id, source_component=1, dialect="common"
@@ -109,6 +110,7 @@ class MavlinkQuadrotorPeer:
         self.deny_arm = deny_arm
         self.garbage_every_s = garbage_every_s
         self.px4_stream_rule = px4_stream_rule
+        self.no_position = no_position  # no local position estimate (no GPS, no flow)
         self.silent = False
         self.counters: Counter[str] = Counter()
         self.intervals: dict[int, float] = {}  # msg id -> period s (set by the GCS)
@@ -149,7 +151,10 @@ class MavlinkQuadrotorPeer:
                 msg = None
             now = time.monotonic()
             if msg is not None:
-                self._handle(msg, now)
+                try:
+                    self._handle(msg, now)
+                except (ValueError, OverflowError, AttributeError):  # e.g. NaN mode numbers
+                    self.counters["bad_commands"] += 1
             self.plant.advance(now - last)
             last = now
             self._rules(now)
@@ -292,6 +297,9 @@ class MavlinkQuadrotorPeer:
         if not all(math.isfinite(v) for v in (msg.vx, msg.vy, msg.vz, msg.yaw_rate)):
             self.counters["setpoint_not_finite"] += 1
             return
+        if self.autopilot == "ardupilot" and self.plant.state.phase == "takeoff":
+            self.plant.apply(quad.hold)  # as ArduCopter: velocity control ends the take-off
+            self.counters["takeoff_cancelled"] += 1
         self.plant.set_command(VelocityCommand(msg.vx, -msg.vy, -msg.vz, -msg.yaw_rate))
         self._velocity_active = True
 
@@ -342,7 +350,7 @@ class MavlinkQuadrotorPeer:
                 A.MAVLINK_MSG_ID_ATTITUDE,
                 A.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                 A.MAVLINK_MSG_ID_BATTERY_STATUS,
-            ):
+            ) or (self.no_position and msg_id == A.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                 return self._ack(c, A.MAV_RESULT_UNSUPPORTED)
             self.intervals[msg_id] = -1 if interval_us < 0 else max(interval_us, 1e4) / 1e6
             return self._ack(c, A.MAV_RESULT_ACCEPTED)

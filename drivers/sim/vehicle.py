@@ -82,15 +82,19 @@ class SimVehicle(Vehicle):
         self._refused = 0
 
     def _send(self, cmd: VelocityCommand) -> None:
-        if not cmd.is_zero and not getattr(self.sim.state, "flying", True):
-            self._refused += 1  # a quadrotor on the ground takes no velocity setpoints
+        st = self.sim.state
+        if not cmd.is_zero and not getattr(st, "flying", True):
+            if not (st.armed and cmd.vertical_m_s > 0.1):  # armed + climb lifts off
+                self._refused += 1  # otherwise a quadrotor on the ground ignores setpoints
         self.sim.set_command(cmd)
 
     def telemetry(self) -> Telemetry:
         s = self.sim
         st = s.state
         air = self.capabilities.kind == "air"
-        faults = ("on the ground: velocity setpoints ignored",) if air and not st.flying else ()
+        faults = ()
+        if air and not st.flying:
+            faults = ("on the ground: only an armed climb is taken",)
         return Telemetry(
             stamp_s=s.t_s,
             pose=s.pose(),

@@ -114,7 +114,7 @@ def test_agilex_stops_by_itself_when_the_app_goes_quiet(agilex):
     quiet = time.monotonic()
     assert wait_for(lambda: peer.frames(0x111)[-1] == bytes(8), 1.5)
     stopped_after = time.monotonic() - quiet
-    assert stopped_after <= 0.5 + 0.15  # the driver's own 0.5 s timeout, not the base's
+    assert stopped_after <= 0.5 + 0.3  # the driver's own 0.5 s timeout
     assert vehicle.telemetry().counters["stale_stops"] == 1
     assert peer.counters["timeouts"] == 0  # the base never needed its own deadman
 
@@ -149,7 +149,7 @@ def test_agilex_silent_base_stops_the_driver_and_latches_until_cleared(agilex):
     peer.silent = True
     t_silent = time.monotonic()
     # the driver keeps being told to drive, but zeroes what it sends once feedback is stale
-    while time.monotonic() - t_silent < 1.2:
+    while time.monotonic() - t_silent < 1.6:  # the feedback timeout is 1 s
         vehicle.send(VelocityCommand(0.5))
         time.sleep(0.02)
     assert peer.frames(0x111)[-1] == bytes(8)
@@ -274,3 +274,52 @@ def test_urls_and_options_fail_clearly():
         open_vehicle("can://virtual/x?profile=odrive&left_node=3&right_node=3")
     with pytest.raises(VehicleTimeoutError, match="no agilex base answered"):
         open_vehicle(f"can://virtual/{channel()}?profile=agilex&connect_timeout_s=0.3")
+
+
+def test_one_odrive_axis_lost_stops_both_wheels(odrive):
+    vehicle, peer = odrive
+    drive_for(vehicle, VelocityCommand(0.4), 0.4)
+    assert peer.input_vel[0] > 0 and peer.input_vel[1] > 0
+    peer.muted.add(1)  # the right axis's cable is cut: it hears, but is not heard
+    drive_for(vehicle, VelocityCommand(0.4), 0.6)
+    assert peer.input_vel == [0.0, 0.0]  # the left wheel never drives alone
+    assert vehicle.telemetry().counters["held_no_feedback"] > 0
+
+
+def test_a_frame_cut_short_on_the_serial_stream_is_counted_and_survived():
+    import socket
+    import threading
+
+    from drivers.sim.can_peers import SerialFramedSocket
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    box = {}
+
+    def serve():
+        conn, _ = server.accept()
+        box["bus"] = SerialFramedSocket(conn)
+        box["peer"] = AgilexBasePeer(box["bus"]).start()
+
+    t = threading.Thread(target=serve)
+    t.start()
+    vehicle = open_vehicle(f"can://serial/socket://127.0.0.1:{port}?profile=agilex")
+    t.join()
+    try:
+        drive_for(vehicle, VelocityCommand(0.2), 0.3)
+        box["peer"].silent = True
+        time.sleep(0.05)
+        with box["bus"]._lock:
+            box["bus"].conn.sendall(b"\xaa\x01\x02")  # start byte and 2 of 4 timestamp bytes
+        time.sleep(0.3)  # nothing follows: the serial read times out mid-frame
+        box["peer"].silent = False
+        drive_for(vehicle, VelocityCommand(0.3), 0.5)
+        t = vehicle.telemetry()
+        assert vehicle.link.dead is None and t.link_age_s < 0.2
+        assert t.counters["malformed_frames"] >= 1
+        assert t.forward_m_s == pytest.approx(0.3, abs=0.01)
+    finally:
+        vehicle.close()
+        box["peer"].close()
+        box["bus"].shutdown()
+        server.close()

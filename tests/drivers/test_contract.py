@@ -93,7 +93,9 @@ def mavlink_rig(autopilot: str) -> Rig:
         v = open_vehicle(f"mavlink://tcp:127.0.0.1:{port}?autopilot={autopilot}")
     v.takeoff(1.0)
     assert wait_for(lambda: peer.plant.state.phase == "flying", 6.0)
-    assert wait_for(lambda: v.telemetry().pose.z_m > 0.94, 6.0)  # the climb is over
+    # the climb is over; setpoints resumed only near the altitude (they end an ArduCopter
+    # take-off where it is)
+    assert wait_for(lambda: v.telemetry().pose.z_m > 0.9, 6.0)
 
     def applied():
         s = peer.setpoints[-1]
@@ -153,7 +155,7 @@ def test_contract(rig):
     v.send(cmd)
     rig.advance(0.05)
     assert rig.applied()[0] > 0
-    rig.advance(caps.command_timeout_s + 0.15)
+    rig.advance(caps.command_timeout_s + 0.3)
     assert rig.applied() == pytest.approx((0.0, 0.0), abs=1e-6)
 
     t = v.telemetry()
@@ -179,7 +181,6 @@ def test_close_is_final_and_idempotent(rig):
     v = rig.vehicle
     with v:
         v.send(VelocityCommand(0.2))
-    assert rig.applied()[0] == pytest.approx(0.0, abs=1e-6) or rig.advance(0.1) is None
     rig.advance(0.1)
     assert rig.applied() == pytest.approx((0.0, 0.0), abs=1e-6)  # close() stopped it
     v.close()

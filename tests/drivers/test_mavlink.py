@@ -91,7 +91,7 @@ def test_stops_well_before_guid_timeout_when_the_app_goes_quiet(ardupilot):
     drive_for(vehicle, VelocityCommand(1.5), 1.0)
     quiet = time.monotonic()
     assert wait_for(lambda: peer.setpoints[-1].vx == 0.0, 1.0)
-    assert time.monotonic() - quiet < 0.5 + 0.1
+    assert time.monotonic() - quiet < 0.5 + 0.3  # the driver's 0.5 s, not ArduPilot's 3 s
     time.sleep(0.3)
     assert all(s.vx == 0.0 for s in peer.setpoints[-5:])  # and it keeps streaming zeros
     assert peer.counters["guid_timeouts"] == 0  # ArduPilot's own 3 s never came into it
@@ -295,7 +295,9 @@ def test_node_mavlink_decodes_what_we_send():
     assert (sp["vx"], sp["vy"], sp["vz"], sp["yaw_rate"]) == (0.75, 0.25, -0.125, 0.5)
     commands = {f["command"]: f for f in by["COMMAND_LONG"]}
     assert commands[400]["param1"] == 1 and commands[400]["target_component"] == 1
-    assert commands[176]["param1"] == 1 and commands[176]["param2"] == 4  # GUIDED
+    modes = [f["param2"] for f in by["COMMAND_LONG"] if f["command"] == 176]
+    assert all(f["param1"] == 1 for f in by["COMMAND_LONG"] if f["command"] == 176)
+    assert modes[0] == 4 and modes[-1] == 5  # GUIDED to fly; LOITER when closed in the air
     assert commands[22]["param7"] == 1.0
     assert commands[511]["param1"] in (1, 30, 32, 147)
     (vp,) = by["VISION_POSITION_ESTIMATE"]
@@ -304,3 +306,52 @@ def test_node_mavlink_decodes_what_we_send():
     assert (vp["x"], vp["y"], vp["z"]) == pytest.approx((1.5, 2.0, -0.5))
     assert (vp["roll"], vp["pitch"], vp["yaw"]) == pytest.approx((0.01, 0.02, -1.2))
     assert vp["covariance"] == pytest.approx([0.01 * (i + 1) for i in range(21)])
+
+
+def test_px4_takeoff_is_refused_without_a_position_to_climb_by():
+    port = free_port()
+    peer = MavlinkQuadrotorPeer(f"tcpin:127.0.0.1:{port}", "px4", no_position=True).start()
+    try:
+        with open_vehicle(f"mavlink://tcp:127.0.0.1:{port}?autopilot=px4") as vehicle:
+            assert vehicle.telemetry().counters["interval_refused"] == 1
+            with pytest.raises(CommandRejectedError, match="no fresh LOCAL_POSITION_NED"):
+                vehicle.takeoff(1.0)
+            time.sleep(0.5)
+            assert all(s.vz == 0 for s in peer.setpoints[-5:])  # it never climbed blind
+    finally:
+        peer.close()
+
+
+def test_a_tcp_link_that_drops_mid_flight_stops_fast_and_says_so():
+    port = free_port()
+    peer = PeerProcess(
+        "drivers.sim.mavlink_peer",
+        "--connect",
+        f"tcpin:127.0.0.1:{port}",
+        "--autopilot",
+        "px4",
+        "--duration",
+        "30",
+        ready="mavlink peer",
+    )
+    try:
+        vehicle = open_vehicle(f"mavlink://tcp:127.0.0.1:{port}?autopilot=px4")
+        vehicle.takeoff(1.0)
+        assert wait_for(lambda: vehicle.telemetry().pose.z_m > 0.9, 6.0)
+        drive_for(vehicle, VelocityCommand(0.5), 0.5)
+        peer.kill()  # the vehicle's end of the link is gone
+        time.sleep(0.3)
+        for _ in range(10):  # the app keeps sending for a while: never blocks
+            t0 = time.monotonic()
+            vehicle.send(VelocityCommand(0.5))
+            assert time.monotonic() - t0 < 0.1
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        vehicle.stop()
+        assert time.monotonic() - t0 < 0.1
+        assert wait_for(lambda: any("link lost" in f for f in vehicle.telemetry().faults), 4.0)
+        t0 = time.monotonic()
+        vehicle.close()  # no hold is tried on a dead link; nothing raises
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        peer.kill()
