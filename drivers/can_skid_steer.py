@@ -19,7 +19,12 @@ from dataclasses import dataclass, field
 
 from drivers.base import STOP, Capabilities, Telemetry, Vehicle, VelocityCommand
 from drivers.canbus import CanLink, open_bus
-from drivers.errors import ConfigError, VehicleConnectionError, VehicleTimeoutError
+from drivers.errors import (
+    ConfigError,
+    VehicleConnectionError,
+    VehicleNotAvailableError,
+    VehicleTimeoutError,
+)
 from drivers.link import LinkMonitor
 from drivers.odometry import Odometry2D
 from drivers.sim.world import STATIC_DIR
@@ -31,8 +36,10 @@ Frame = tuple[int, bytes] | tuple[int, bytes, bool]
 
 
 def load_dbc(name: str):
-    import cantools
-
+    try:
+        import cantools
+    except ImportError as exc:
+        raise VehicleNotAvailableError(f"cantools is not installed: {exc}") from exc
     return cantools.database.load_file(str(DBC_DIR / name))
 
 

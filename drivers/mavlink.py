@@ -52,6 +52,10 @@ TELEMETRY_HZ = {  # message id -> rate asked for
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
+STATE_FIELDS = {
+    "ATTITUDE": ("roll", "pitch", "yaw", "yawspeed"),
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+}
 PX4_OFFBOARD = 6
 PX4_AUTO, PX4_LOITER, PX4_RTL, PX4_LAND = 4, 3, 5, 6
 PX4_PRESTREAM_S = 1.2  # PX4 wants setpoints for > 1 s before it enters OFFBOARD
@@ -227,6 +231,10 @@ class MavlinkQuadrotor(Vehicle):
             self.link.heard()
             with self._state_lock:
                 self._hb = msg
+        elif kind in ("ATTITUDE", "LOCAL_POSITION_NED") and not all(
+            math.isfinite(getattr(msg, f)) for f in STATE_FIELDS[kind]
+        ):
+            self.counters["non_finite_values"] += 1  # never steer or draw by a NaN
         elif kind == "ATTITUDE":
             with self._state_lock:
                 self._att = msg

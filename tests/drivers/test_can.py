@@ -323,3 +323,13 @@ def test_a_frame_cut_short_on_the_serial_stream_is_counted_and_survived():
         box["peer"].close()
         box["bus"].shutdown()
         server.close()
+
+
+def test_a_nan_encoder_estimate_is_counted_and_not_integrated(odrive):
+    vehicle, peer = odrive
+    drive_for(vehicle, VelocityCommand(0.2), 0.3)
+    nan_frame = struct.pack("<ff", float("nan"), 1.0)
+    peer.bus.send(can.Message(arbitration_id=0x09, data=nan_frame, is_extended_id=False))
+    assert wait_for(lambda: vehicle.telemetry().counters.get("undecodable_frames", 0) == 1, 1.0)
+    p = vehicle.telemetry().pose
+    assert math.isfinite(p.x_m) and math.isfinite(p.yaw_rad)

@@ -26,7 +26,7 @@ from drivers import (
 )
 from drivers.sim.can_peers import AgilexBasePeer, ODrivePairPeer
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer
-from tests.drivers.helpers import free_port, wait_for
+from tests.drivers.helpers import ROOT, free_port, wait_for
 
 
 @dataclass
@@ -186,3 +186,30 @@ def test_close_is_final_and_idempotent(rig):
     v.close()
     with pytest.raises(VehicleError, match="closed"):
         v.send(STOP)
+
+
+@pytest.mark.parametrize(
+    "library, url",
+    [
+        ("pymavlink", "mavlink://udpin:127.0.0.1:14550"),
+        ("cantools", "can://virtual/x?profile=agilex"),
+        ("can", "can://virtual/x?profile=agilex"),
+    ],
+)
+def test_a_missing_library_is_a_clear_error_not_an_import_traceback(library, url):
+    import subprocess
+    import sys
+
+    code = (
+        f"import sys; sys.modules[{library!r}] = None\n"
+        "from drivers import open_vehicle, VehicleNotAvailableError\n"
+        "try:\n"
+        f"    open_vehicle({url!r})\n"
+        "except VehicleNotAvailableError as e:\n"
+        "    print('NOT AVAILABLE:', e)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=str(ROOT)
+    )
+    assert out.returncode == 0, out.stderr
+    assert "NOT AVAILABLE:" in out.stdout

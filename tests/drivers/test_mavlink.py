@@ -355,3 +355,15 @@ def test_a_tcp_link_that_drops_mid_flight_stops_fast_and_says_so():
         assert time.monotonic() - t0 < 2.0
     finally:
         peer.kill()
+
+
+def test_out_of_range_telemetry_is_counted_and_not_used(ardupilot):
+    vehicle, peer = ardupilot
+    assert wait_for(lambda: vehicle.telemetry().counters.get("packets_missed", 0) >= 0, 1.0)
+    nan = float("nan")
+    for _ in range(3):
+        peer.conn.mav.local_position_ned_send(0, nan, 1.0, -2.0, 0.0, nan, 0.0)
+        peer.conn.mav.attitude_send(0, 0.1, nan, 0.0, 0.0, 0.0, 0.0)
+    assert wait_for(lambda: vehicle.telemetry().counters.get("non_finite_values", 0) >= 6, 1.0)
+    p = vehicle.telemetry().pose
+    assert all(math.isfinite(v) for v in (p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad))
