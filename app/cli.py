@@ -37,6 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
     p.add_argument("--speed-limit", type=_speed, default=0.5, help="m/s (default %(default)s)")
+    p.add_argument(
+        "--deadman",
+        type=_speed,
+        default=0.5,
+        help="s without a heartbeat from the controlling page before driving stops "
+        "(default %(default)s)",
+    )
+    p.add_argument(
+        "--require-token",
+        action="store_true",
+        help="control needs the session token even on 127.0.0.1 (always needed elsewhere)",
+    )
     return p
 
 
@@ -47,6 +59,7 @@ def open_camera(spec: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.control import ControlGate, is_loopback_only
     from app.session import Session
     from app.ui import OperatorUI
     from drivers import open_vehicle
@@ -59,7 +72,15 @@ def run(args: argparse.Namespace) -> int:
         camera = open_camera(args.camera) if args.camera else getattr(vehicle, "camera", None)
         if camera is None:
             raise OmniteleopError(f"{args.vehicle} has no camera of its own: pass --camera")
-        session = Session(vehicle, camera, speed_limit_m_s=args.speed_limit)
+        if not args.deadman > 0:
+            raise OmniteleopError("--deadman must be > 0 s")
+        need = args.require_token or not is_loopback_only(args.host)
+        session = Session(
+            vehicle,
+            camera,
+            speed_limit_m_s=args.speed_limit,
+            control=ControlGate(args.deadman, token=ControlGate.new_token() if need else None),
+        )
         ui = OperatorUI(session, host=args.host, port=args.port)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -67,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         loop.start()
         ui.start()
         print(f"omniteleop: {args.vehicle} — open {ui.url}", flush=True)
+        if ui.token is not None:
+            print(f"omniteleop: session token (needed to take control): {ui.token}", flush=True)
         try:
             while loop.is_alive() and not stop.wait(0.5):
                 pass

@@ -37,7 +37,17 @@ class SetSpeedLimit:
     speed_m_s: float
 
 
-Intent = Designate | EStop | Resume | Cancel | SetSpeedLimit
+@dataclass(frozen=True)
+class FlightCommand:
+    """arm, disarm, takeoff (to alt_m), land or hold: for air vehicles."""
+
+    name: str
+    alt_m: float = 1.5
+
+
+FLIGHT_COMMANDS = ("arm", "disarm", "takeoff", "land", "hold")
+
+Intent = Designate | EStop | Resume | Cancel | SetSpeedLimit | FlightCommand
 
 
 class Inbox:

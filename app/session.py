@@ -12,11 +12,22 @@ from __future__ import annotations
 import math
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.intents import Cancel, Designate, EStop, Inbox, Resume, SetSpeedLimit
+from app.control import ControlGate
+from app.intents import (
+    FLIGHT_COMMANDS,
+    Cancel,
+    Designate,
+    EStop,
+    FlightCommand,
+    Inbox,
+    Resume,
+    SetSpeedLimit,
+)
 from app.modes.servo import ServoParams, servo_command
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.camera import CameraSource, Frame
@@ -61,8 +72,12 @@ class Session:
         servo: ServoParams | None = None,
         tracker: TrackerParams | None = None,
         bank: ViewBank | None = None,
+        control: ControlGate | None = None,
     ) -> None:
         self.vehicle = vehicle
+        # with a gate (the console), nothing drives unless its controlling page is heard;
+        # without one (headless scripts and tests) the caller is the operator
+        self.control = control
         self.camera = camera
         self.inbox = Inbox()
         self.servo_params = servo or ServoParams()
@@ -83,9 +98,12 @@ class Session:
         self._snapshot: Snapshot | None = None
         self._snap_lock = threading.Lock()
         self._notices: list[str] = []
+        self._notice_lock = threading.Lock()
         self._notice_log: list[tuple[int, str]] = []  # (number, text), numbers only grow
         self._notice_count = 0
         self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
+        # flight commands wait for the autopilot's answer (seconds): never in the loop
+        self._flight = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flight")
 
     @property
     def estopped(self) -> bool:
@@ -117,6 +135,13 @@ class Session:
         if self.estopped:
             self.mode_status = "E-STOP"
             self.driving = False
+        elif self.driving and self.control is not None and not self.control.live():
+            self.driving, self.tracker, self.track = False, None, None
+            self.mode_status = "idle"
+            self.notice(
+                "stopped: the controlling operator's page is not heard "
+                f"(no heartbeat for {self.control.deadman_s:.1f} s)"
+            )
         elif self.driving and self.track is not None:
             if frame.stamp_s - self.track.stamp_s > MAX_TRACK_AGE_S:
                 cmd, self.mode_status = STOP, "stopped: the track is not being updated"
@@ -153,9 +178,8 @@ class Session:
             self.speed_limit_m_s,
             time.perf_counter() - t0,
             self.cycles,
-            tuple(self._notices),
+            self._take_notices(),
         )
-        self._notices.clear()
         with self._snap_lock:
             self._snapshot = snap
         return snap
@@ -184,15 +208,24 @@ class Session:
             return self._snapshot
 
     def notice(self, text: str) -> None:
-        self._notices.append(text)
-        self._notice_count += 1
-        self._notice_log.append((self._notice_count, text))
-        if len(self._notice_log) > 1000:
-            del self._notice_log[:500]  # readers keep their own count: trimming loses nothing new
+        """Tell the operator something; safe from any thread (the flight worker too)."""
+        with self._notice_lock:
+            self._notices.append(text)
+            self._notice_count += 1
+            self._notice_log.append((self._notice_count, text))
+            if len(self._notice_log) > 1000:
+                del self._notice_log[:500]  # readers keep their own count: trims lose nothing new
+
+    def _take_notices(self) -> tuple[str, ...]:
+        with self._notice_lock:
+            out = tuple(self._notices)
+            self._notices.clear()
+        return out
 
     def notices_since(self, seen: int) -> tuple[int, list[str]]:
         """(newest number, texts numbered above `seen`)."""
-        log = list(self._notice_log)
+        with self._notice_lock:
+            log = list(self._notice_log)
         return (log[-1][0] if log else seen), [t for n, t in log if n > seen]
 
     def stop_driving(self, reason: str) -> None:
@@ -221,6 +254,8 @@ class Session:
                 self.notice(f"speed limit ignored: {exc}")
                 return
             self.speed_limit_m_s = min(v, self.vehicle.capabilities.max_forward_m_s)
+        elif isinstance(intent, FlightCommand):
+            self._flight_command(intent)
         elif isinstance(intent, Designate):
             try:
                 self._designate(intent, frame)
@@ -259,6 +294,28 @@ class Session:
         self.mode_status = "driving" if self.driving else "E-STOP"
         self.notice(f"target designated at azimuth {math.degrees(az):.1f} deg")
 
+    def _flight_command(self, intent: FlightCommand) -> None:
+        if intent.name not in FLIGHT_COMMANDS:
+            self.notice(f"unknown flight command {intent.name!r}")
+            return
+        if intent.name not in self.vehicle.capabilities.commands:
+            self.notice(f"{intent.name}: this vehicle does not take it")
+            return
+        if self.estopped and intent.name in ("arm", "takeoff"):
+            self.notice(f"{intent.name} ignored: release the E-STOP first")
+            return
+
+        def run() -> None:
+            try:
+                fn = getattr(self.vehicle, intent.name)
+                fn(intent.alt_m) if intent.name == "takeoff" else fn()
+                self.notice(f"{intent.name}: done")
+            except Exception as exc:  # refused, timed out: the operator is told
+                self.notice(f"{intent.name} failed: {exc}")
+
+        self._flight.submit(run)
+
     def close(self) -> None:
+        self._flight.shutdown(wait=True, cancel_futures=True)
         self.vehicle.close()
         self.camera.close()

@@ -3,6 +3,11 @@
 Images are planes in the 3D scene in front of a fixed camera, so scene clicks and
 rectangle drags give exact image pixels (shared/notes/viser-in-the-browser.md). The UI
 only posts intents to the session's inbox and reads the snapshot it publishes.
+
+Exactly one page has control (app/control.py); the others watch, and any page may hit
+E-STOP. The controlling page is pinged through the browser (a localStorage read, a real
+round trip through its JavaScript) every 0.15 s: a closed tab, a frozen page or a dead
+network ends the drive within the deadman time.
 """
 
 from __future__ import annotations
@@ -10,17 +15,23 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import viser
 
-from app.intents import Cancel, Designate, Resume, SetSpeedLimit
+from app.control import ControlGate, is_loopback_only
+from app.intents import Cancel, Designate, FlightCommand, Resume, SetSpeedLimit
 from app.session import Session, Snapshot
+from drivers.errors import ConfigError
 from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
 
 UNITS_PER_PX = 0.01  # scene units per image pixel
+PING_PERIOD_S = 0.2  # the controlling page's heartbeat
+PINGS_IN_FLIGHT = 3
 CAMERA_FOV_RAD = math.radians(60.0)
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
@@ -120,8 +131,21 @@ class OperatorUI:
         port: int = 8080,
         panorama_width: int = 1024,
         rate_hz: float = 10.0,
+        require_token: bool | None = None,
     ) -> None:
         self.session = session
+        if session.control is None:  # the console always gates control
+            need = not is_loopback_only(host) if require_token is None else require_token
+            session.control = ControlGate(token=ControlGate.new_token() if need else None)
+        self.gate: ControlGate = session.control
+        if self.gate.token is None and not is_loopback_only(host):
+            raise ConfigError(f"the console on {host} must gate control with a token")
+        self.token = self.gate.token
+        self._roles: dict[int, object] = {}
+        self._faults_shown: tuple[str, ...] = ()
+        self.heartbeats = 0
+        self.drags_seen = 0
+        self.heartbeat_rtt_s: deque[float] = deque(maxlen=500)
         self.panorama = Panorama(session.camera.model, panorama_width)
         self.default_lut = ViewLUT.build(session.camera.model, VirtualView(0.0, 0.0))
         self.rate_hz = rate_hz
@@ -141,6 +165,9 @@ class OperatorUI:
         self.last_error = ""
         self._build()
         self._thread = threading.Thread(target=self._loop, name="ui", daemon=True)
+        self._pinger = threading.Thread(
+            target=self._heartbeat_loop, name="ui-heartbeat", daemon=True
+        )
 
     # ---------------------------------------------------------------- page
     def _build(self) -> None:
@@ -171,11 +198,25 @@ class OperatorUI:
         self.help = s.gui.add_markdown(
             "Drag a box around a target on the panorama or the view to drive to it."
         )
-        # the E-stop does not queue: it latches and stops the vehicle from this thread
+        # the E-stop does not queue: it latches and stops the vehicle from this thread;
+        # any page may press it, watching or not
         self.estop.on_click(lambda _: self.session.emergency_stop("button"))
-        self.resume.on_click(lambda _: self.session.inbox.put(Resume()))
-        self.cancel.on_click(lambda _: self.session.inbox.put(Cancel()))
-        self.speed.on_update(lambda _: self.session.inbox.put(SetSpeedLimit(self.speed.value)))
+        self.estop_key = s.gui.add_command(
+            "E-STOP", description="stop the vehicle now (space bar)", hotkey="space"
+        )
+        self.estop_key.on_trigger(lambda _: self.session.emergency_stop("space bar"))
+        self.resume.on_click(lambda e: self._if_controller(e, Resume()))
+        self.cancel.on_click(lambda e: self._if_controller(e, Cancel()))
+        self.speed.on_update(self._on_speed)
+        if self.session.vehicle.capabilities.kind == "air":
+            self.alt = s.gui.add_number("Take-off altitude (m)", 1.5, min=0.3, max=30.0, step=0.1)
+            for name in ("arm", "takeoff", "land", "hold"):
+                b = s.gui.add_button({"takeoff": "Take off"}.get(name, name.capitalize()))
+                b.on_click(
+                    lambda e, n=name: self._if_controller(
+                        e, FlightCommand(n, float(self.alt.value))
+                    )
+                )
         s.scene.on_rect_select()(self._on_rect)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
@@ -194,11 +235,104 @@ class OperatorUI:
             position=(*plane.centre_xy, 0.0),
         )
 
+    # ---------------------------------------------------------------- control
+    def _if_controller(self, event, intent) -> bool:
+        client = event.client
+        if client is None or not self.gate.is_controller(client.client_id):
+            if client is not None:
+                client.add_notification(
+                    "omniteleop", "You are watching: take control first.", auto_close_seconds=4.0
+                )
+            return False
+        self.session.inbox.put(intent)
+        return True
+
+    def _on_speed(self, event) -> None:
+        if event.client is None:  # our own reset below
+            return
+        if not self._if_controller(event, SetSpeedLimit(self.speed.value)):
+            self.speed.value = self.session.speed_limit_m_s  # a watcher's slide is undone
+
+    def take_control(self, client) -> bool:
+        cid = client.client_id
+        try:
+            previous = self.gate.take(cid)
+        except PermissionError as exc:
+            client.add_notification("omniteleop", str(exc), auto_close_seconds=5.0)
+            return False
+        if previous is not None and previous != cid:
+            # the new operator did not designate the current drive: end it
+            self.session.stop_driving("control passed to another page")
+            old = self.server.get_clients().get(previous)
+            if old is not None:
+                old.add_notification(
+                    "omniteleop",
+                    "Another page took control: you are watching.",
+                    auto_close_seconds=6.0,
+                )
+        self._refresh_roles()
+        return True
+
+    def _unlock(self, client, token: str) -> None:
+        if self.gate.authorise(client.client_id, token):
+            client.add_notification("omniteleop", "Token accepted.", auto_close_seconds=3.0)
+            if self.gate.controller is None:
+                self.take_control(client)
+            self._refresh_roles()
+        else:
+            client.add_notification("omniteleop", "Wrong token.", auto_close_seconds=4.0)
+
+    def _refresh_roles(self) -> None:
+        for cid, role in list(self._roles.items()):
+            if self.gate.is_controller(cid):
+                role.content = "**You have control.**"
+            elif self.gate.may_control(cid):
+                role.content = "Watching. *Take control* to drive."
+            else:
+                role.content = "Watching. Enter the session token to take control."
+
+    def _heartbeat_loop(self) -> None:
+        # pings overlap (a new one every period, up to PINGS_IN_FLIGHT waiting), so a slow
+        # page still answers every period; only a page that stops answering misses beats
+        pool = ThreadPoolExecutor(PINGS_IN_FLIGHT, thread_name_prefix="ui-ping")
+        in_flight: list = []
+        while not self._stop.wait(PING_PERIOD_S):
+            in_flight = [f for f in in_flight if not f.done()]
+            cid = self.gate.controller
+            client = self.server.get_clients().get(cid) if cid is not None else None
+            if client is not None and len(in_flight) < PINGS_IN_FLIGHT:
+                in_flight.append(pool.submit(self._ping, client, cid))
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    def _ping(self, client, cid: int) -> None:
+        t0 = time.monotonic()
+        try:  # a round trip through the page's JavaScript
+            client.local_storage.get_item("omniteleop-heartbeat", timeout=2.0)
+        except Exception:  # gone or frozen: no beat
+            return
+        self.heartbeat_rtt_s.append(time.monotonic() - t0)
+        self.gate.beat(cid)
+        self.heartbeats += 1
+
     def _on_disconnect(self, client) -> None:
+        self._roles.pop(client.client_id, None)
+        if self.gate.release(client.client_id):
+            self.session.stop_driving("the controlling page closed")
         if not self.server.get_clients():  # nobody watching: no driving
             self.session.stop_driving("the last operator page closed")
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        self._roles[client.client_id] = client.gui.add_markdown("")
+        take = client.gui.add_button("Take control")
+        take.on_click(lambda _: self.take_control(client))
+        if self.gate.token is not None:
+            field = client.gui.add_text("Session token", initial_value="")
+            unlock = client.gui.add_button("Unlock control")
+            unlock.on_click(lambda _: self._unlock(client, field.value))
+        if self.gate.controller is None and self.gate.may_control(client.client_id):
+            self.take_control(client)  # the first page on a loopback console drives
+        self._refresh_roles()
+
         def snap_back(cam) -> None:  # the page is a 2D console: keep the camera still
             home = np.array([0.0, 0.0, -self.layout.fit_distance(cam.aspect)])
             if (
@@ -213,6 +347,14 @@ class OperatorUI:
         snap_back(client.camera)
 
     def _on_rect(self, event) -> None:
+        self.drags_seen += 1
+        if not self.gate.is_controller(event.client.client_id):
+            event.client.add_notification(
+                "omniteleop",
+                "You are watching: take control to designate.",
+                auto_close_seconds=4.0,
+            )
+            return
         cam = event.client.camera
         pts = []
         for u, v in (
@@ -256,6 +398,7 @@ class OperatorUI:
     # ---------------------------------------------------------------- drawing
     def start(self) -> None:
         self._thread.start()
+        self._pinger.start()
 
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz
@@ -302,6 +445,23 @@ class OperatorUI:
                 f"residual {track.residual:.2f} · correlation {track.correlation:.2f} ·"
                 f" tracker {track.time_s * 1000:.1f} ms"
             )
+        if t is not None:
+            lines.append(
+                f"{self.session.vehicle.capabilities.kind} · mode {t.mode or '—'} · "
+                f"{'armed' if t.armed else 'disarmed'} · battery {t.battery_v:.1f} V · "
+                f"link {t.link_age_s * 1000:.0f} ms, {t.link_quality:.0%}"
+            )
+            new = [f for f in t.faults if f not in self._faults_shown]
+            self._faults_shown = t.faults
+            for f in new:
+                self._tell(f"vehicle: {f}")
+            if t.faults:
+                lines.append("**faults:** " + "; ".join(t.faults))
+        age = self.gate.heartbeat_age_s()
+        lines.append(
+            f"control: page {self.gate.controller if self.gate.controller is not None else '—'}"
+            + (f" · heard {age * 1000:.0f} ms ago" if math.isfinite(age) else "")
+        )
         self.status.content = "  \n".join(lines)
         self._notices_seen, texts = self.session.notices_since(self._notices_seen)
         for n in texts:
@@ -311,6 +471,7 @@ class OperatorUI:
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
+        for t in (self._thread, self._pinger):
+            if t.is_alive():
+                t.join(timeout=2.0)
         self.server.stop()

@@ -112,3 +112,37 @@ def test_target_gone_for_good_stops_the_vehicle_within_2_s():
     assert stopped_at is not None and stopped_at - t_lost <= 2.0 + 1 / sim.scenario.rate_hz
     assert session.track.status in ("wide search", "lost")
     vehicle.close()
+
+
+def test_a_drive_ends_when_the_controlling_page_is_not_heard():
+    from app.control import ControlGate
+    from app.intents import Designate
+    from app.session import Session
+    from drivers import open_vehicle
+    from tests.conftest import poster_designation
+
+    class Clock:
+        t = 0.0
+
+        def __call__(self):
+            return self.t
+
+    clock = Clock()
+    gate = ControlGate(0.5, clock=clock)
+    with open_vehicle("sim://skid-steer") as vehicle:
+        session = Session(vehicle, vehicle.camera, control=gate)
+        session.step()
+        gate.take(7)
+        session.inbox.put(Designate(poster_designation(vehicle.sim, "poster-astronaut")))
+        for _ in range(20):
+            clock.t += 0.05
+            gate.beat(7)
+            session.step()
+        assert session.driving and session.sent[-1][1].forward_m_s > 0
+        clock.t += 0.6  # the page went quiet (a dead network, a frozen tab)
+        snap = session.step()
+        assert not session.driving and session.sent[-1][1].is_zero
+        assert any("not heard" in n for n in snap.notices)
+        gate.beat(7)  # it comes back: the old drive does not resume by itself
+        session.step()
+        assert not session.driving and session.sent[-1][1].is_zero

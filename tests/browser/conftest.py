@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from app.control import ControlGate
 from app.session import Session
 from app.ui import OperatorUI
 from drivers import open_vehicle
@@ -26,7 +27,8 @@ ARGS = [
 @pytest.fixture(scope="module")
 def console():
     vehicle = open_vehicle("sim://skid-steer?realtime=1")
-    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.5)
+    # see tests/browser/test_control.py on the deadman in software-rendering browsers
+    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.5, control=ControlGate(2.0))
     ui = OperatorUI(session, host="127.0.0.1", port=0)
     stop = threading.Event()
     loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
@@ -37,6 +39,40 @@ def console():
     loop.join(timeout=3)
     ui.stop()
     vehicle.close()
+
+
+@pytest.fixture
+def open_page(tmp_path):
+    """A factory of pages, each in its own browser context (another operator's browser)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    contexts = []
+    with sync_api.sync_playwright() as p:
+
+        def make(ui, viewport=(1400, 1000)):
+            ctx = p.chromium.launch_persistent_context(
+                str(tmp_path / f"profile{len(contexts)}"),
+                executable_path=CHROMIUM,
+                headless=True,
+                viewport={"width": viewport[0], "height": viewport[1]},
+                args=ARGS,
+            )
+            contexts.append(ctx)
+            before = set(ui.server.get_clients())
+            pg = ctx.new_page()
+            pg.goto(ui.url + "?fixedDpr=1")
+            deadline = time.monotonic() + 30
+            while set(ui.server.get_clients()) == before and time.monotonic() < deadline:
+                time.sleep(0.1)
+            new = set(ui.server.get_clients()) - before
+            assert new, "the page never connected"
+            return pg, ui.server.get_clients()[new.pop()]
+
+        yield make
+        for ctx in contexts:
+            try:
+                ctx.close()
+            except Exception:  # a test closed it already
+                pass
 
 
 @pytest.fixture

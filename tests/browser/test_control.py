@@ -1,0 +1,146 @@
+"""Control in the browser: one page drives, others watch and may take control; a closed
+or frozen controlling page stops the vehicle; off loopback, control needs the token."""
+
+import threading
+import time
+
+import pytest
+
+from app.control import ControlGate
+from app.session import Session
+from app.ui import OperatorUI
+from drivers import open_vehicle
+from tests.browser.gestures import close_notifications, drag_poster, wait_for
+
+pytestmark = pytest.mark.browser
+# software WebGL on 2 cores stalls a page's JavaScript for up to ~0.75 s (measured
+# heartbeat round trips with two pages: median 0.2-0.4 s); the mechanism is the same at
+# the product's 0.5 s default, which tests/app checks on an injected clock
+BROWSER_DEADMAN_S = 2.0
+
+
+def token_field(page):
+    return page.locator(
+        "xpath=//label[text()='Session token']"
+        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
+    )
+
+
+def driving(vehicle):
+    return vehicle.sim.last_command.forward_m_s > 0.05
+
+
+def stopped(vehicle):
+    return vehicle.sim.last_command.is_zero
+
+
+def test_a_watcher_cannot_drive_until_it_takes_control(console, open_page):
+    vehicle, session, ui = console
+    page_a, client_a = open_page(ui)
+    page_b, client_b = open_page(ui, viewport=(1100, 800))
+    assert ui.gate.is_controller(client_a.client_id)
+    assert wait_for(lambda: ui.frames_shown > 3, 30)
+    time.sleep(1.0)
+    drag_poster(page_b, ui, client_b, vehicle)  # a watcher's drag: refused
+    time.sleep(1.0)
+    assert not session.driving and stopped(vehicle)
+    close_notifications(page_b)
+    page_b.get_by_role("button", name="Take control").click()
+    assert wait_for(lambda: ui.gate.is_controller(client_b.client_id), 5)
+    drag_poster(page_b, ui, client_b, vehicle)
+    assert wait_for(lambda: driving(vehicle), 10), session.mode_status
+    # the old controller's Cancel is refused; any page's E-STOP is not
+    close_notifications(page_a)
+    page_a.get_by_role("button", name="Cancel target").click()
+    time.sleep(0.5)
+    rtt = sorted(ui.heartbeat_rtt_s)
+    assert session.driving, (session.notices_since(0), rtt[len(rtt) // 2], rtt[-5:])
+    page_a.get_by_role("button", name="E-STOP", exact=True).click()
+    assert wait_for(lambda: session.estopped and stopped(vehicle), 1.0)
+    page_b.get_by_role("button", name="Resume (release E-STOP)").click()
+    assert wait_for(lambda: not session.estopped, 3)
+    # the space bar, from the watcher's page
+    drag_poster(page_b, ui, client_b, vehicle)
+    assert wait_for(lambda: driving(vehicle), 10), session.mode_status
+    page_a.mouse.click(300, 950)  # focus the page (not a button: space would press it)
+    page_a.keyboard.press("Space")
+    assert wait_for(lambda: session.estopped and stopped(vehicle), 1.0)
+    page_b.get_by_role("button", name="Resume (release E-STOP)").click()
+    assert wait_for(lambda: not session.estopped, 3)
+
+
+def test_a_closed_or_frozen_controlling_page_stops_the_vehicle(console, open_page):
+    vehicle, session, ui = console
+    page, client = open_page(ui)
+    if not ui.gate.is_controller(client.client_id):
+        page.get_by_role("button", name="Take control").click()
+        assert wait_for(lambda: ui.gate.is_controller(client.client_id), 5)
+    assert wait_for(lambda: ui.frames_shown > 3, 30)
+    assert wait_for(lambda: ui.gate.live(), 5)
+    time.sleep(0.5)
+    drag_poster(page, ui, client, vehicle)
+    assert wait_for(lambda: driving(vehicle), 10), session.mode_status
+    # the page's JavaScript hangs for 6 s: the socket stays open, the heartbeat stops
+    page.evaluate("setTimeout(() => { const t = Date.now(); while (Date.now() - t < 6000) {} })")
+    t0 = time.monotonic()
+    assert wait_for(lambda: stopped(vehicle), 5.0)
+    assert time.monotonic() - t0 < ui.gate.deadman_s + 1.0  # + a ping period and a cycle
+    assert not session.driving
+    time.sleep(6.0)  # it recovers; the drive does not resume by itself
+    assert wait_for(lambda: ui.gate.live(), 5)
+    assert stopped(vehicle) and not session.driving
+    # driving again, then the tab closes
+    drag_poster(page, ui, client, vehicle)
+    assert wait_for(lambda: driving(vehicle), 10), session.mode_status
+    page.close()
+    t0 = time.monotonic()
+    assert wait_for(lambda: stopped(vehicle), 3.0)
+    assert time.monotonic() - t0 < 1.0
+    assert ui.gate.controller is None
+
+
+@pytest.fixture(scope="module")
+def remote_console():
+    """A console bound off 127.0.0.1 (127.0.0.2 plays another interface): token needed."""
+    vehicle = open_vehicle("sim://skid-steer?realtime=1")
+    session = Session(
+        vehicle,
+        vehicle.camera,
+        speed_limit_m_s=0.5,
+        control=ControlGate(BROWSER_DEADMAN_S, token=ControlGate.new_token()),
+    )
+    ui = OperatorUI(session, host="127.0.0.2", port=0)
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
+    loop.start()
+    ui.start()
+    yield vehicle, session, ui
+    stop.set()
+    loop.join(timeout=3)
+    ui.stop()
+    vehicle.close()
+
+
+def test_off_loopback_a_page_without_the_token_cannot_drive(remote_console, open_page):
+    vehicle, session, ui = remote_console
+    assert ui.token and len(ui.token) >= 12
+    page, client = open_page(ui)
+    assert ui.gate.controller is None  # nobody gets control by arriving
+    assert wait_for(lambda: ui.frames_shown > 3, 30)  # watching is open
+    time.sleep(1.0)
+    drag_poster(page, ui, client, vehicle)
+    close_notifications(page)
+    page.get_by_role("button", name="Take control").click()
+    time.sleep(1.0)
+    assert ui.gate.controller is None and not session.driving and stopped(vehicle)
+    token_field(page).fill("not-the-token")
+    page.get_by_role("button", name="Unlock control").click()
+    time.sleep(1.0)
+    assert ui.gate.controller is None
+    token_field(page).fill(ui.token)
+    page.get_by_role("button", name="Unlock control").click()
+    assert wait_for(lambda: ui.gate.is_controller(client.client_id), 5)
+    close_notifications(page)
+    time.sleep(0.5)
+    drag_poster(page, ui, client, vehicle)
+    assert wait_for(lambda: driving(vehicle), 10), session.notices_since(0)
