@@ -35,3 +35,44 @@ def test_record_missing_scenario_is_one_line(tmp_path):
         timeout=60,
     )
     assert r.returncode == 2 and "scenario not found" in r.stderr
+
+
+def test_off_loopback_the_console_prints_a_session_token():
+    import os
+    import signal
+    import time
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "app", "--host", "127.0.0.2", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    lines = []
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not any("session token" in s for s in lines):
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+    finally:
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=30)
+    token = [s for s in lines if "session token" in s]
+    assert token, lines
+    assert len(token[0].rsplit(":", 1)[1].strip()) >= 12
+    assert p.returncode == 0
+
+
+@pytest.mark.parametrize("args", [["--deadman", "0"], ["--deadman", "nan"]])
+def test_a_bad_deadman_is_refused(args):
+    r = subprocess.run(
+        [sys.executable, "-m", "app", *args, "--port", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2
+    assert "deadman" in r.stderr
