@@ -6,6 +6,15 @@ import sys
 import pytest
 
 
+def run_app(args):
+    return subprocess.run(
+        [sys.executable, "-m", "app", *args, "--port", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
 @pytest.mark.parametrize(
     "args,match",
     [
@@ -16,12 +25,7 @@ import pytest
     ],
 )
 def test_bad_arguments_one_line_error(args, match):
-    r = subprocess.run(
-        [sys.executable, "-m", "app", *args, "--port", "0"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_app(args)
     assert r.returncode == 2
     assert match in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -68,11 +72,6 @@ def test_off_loopback_the_console_prints_a_session_token():
 
 @pytest.mark.parametrize("args", [["--deadman", "0"], ["--deadman", "nan"]])
 def test_a_bad_deadman_is_refused(args):
-    r = subprocess.run(
-        [sys.executable, "-m", "app", *args, "--port", "0"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_app(args)
     assert r.returncode == 2
     assert "deadman" in r.stderr

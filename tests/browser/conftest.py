@@ -1,5 +1,6 @@
 """A live console on the loopback vehicle, and Debian's chromium driven by Playwright."""
 
+import contextlib
 import shutil
 import threading
 import time
@@ -24,21 +25,36 @@ ARGS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def console():
+# software WebGL on 2 cores stalls a page's JavaScript for up to ~0.75 s (measured
+# heartbeat round trips with two pages: median 0.2-0.4 s); the mechanism is the same at
+# the product's 0.5 s default, which tests/app checks on an injected clock
+BROWSER_DEADMAN_S = 2.0
+
+
+@contextlib.contextmanager
+def running_console(host: str, token: str | None):
+    """The loopback vehicle, its session loop and the console, running; stopped after."""
     vehicle = open_vehicle("sim://skid-steer?realtime=1")
-    # see tests/browser/test_control.py on the deadman in software-rendering browsers
-    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.5, control=ControlGate(2.0))
-    ui = OperatorUI(session, host="127.0.0.1", port=0)
+    control = ControlGate(BROWSER_DEADMAN_S, token=token)
+    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.5, control=control)
+    ui = OperatorUI(session, host=host, port=0)
     stop = threading.Event()
     loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
     loop.start()
     ui.start()
-    yield vehicle, session, ui
-    stop.set()
-    loop.join(timeout=3)
-    ui.stop()
-    vehicle.close()
+    try:
+        yield vehicle, session, ui
+    finally:
+        stop.set()
+        loop.join(timeout=3)
+        ui.stop()
+        vehicle.close()
+
+
+@pytest.fixture(scope="module")
+def console():
+    with running_console("127.0.0.1", token=None) as c:
+        yield c
 
 
 @pytest.fixture

@@ -1,22 +1,15 @@
 """Control in the browser: one page drives, others watch and may take control; a closed
 or frozen controlling page stops the vehicle; off loopback, control needs the token."""
 
-import threading
 import time
 
 import pytest
 
 from app.control import ControlGate
-from app.session import Session
-from app.ui import OperatorUI
-from drivers import open_vehicle
+from tests.browser.conftest import running_console
 from tests.browser.gestures import close_notifications, drag_poster, wait_for
 
 pytestmark = pytest.mark.browser
-# software WebGL on 2 cores stalls a page's JavaScript for up to ~0.75 s (measured
-# heartbeat round trips with two pages: median 0.2-0.4 s); the mechanism is the same at
-# the product's 0.5 s default, which tests/app checks on an injected clock
-BROWSER_DEADMAN_S = 2.0
 
 
 def token_field(page):
@@ -102,23 +95,8 @@ def test_a_closed_or_frozen_controlling_page_stops_the_vehicle(console, open_pag
 @pytest.fixture(scope="module")
 def remote_console():
     """A console bound off 127.0.0.1 (127.0.0.2 plays another interface): token needed."""
-    vehicle = open_vehicle("sim://skid-steer?realtime=1")
-    session = Session(
-        vehicle,
-        vehicle.camera,
-        speed_limit_m_s=0.5,
-        control=ControlGate(BROWSER_DEADMAN_S, token=ControlGate.new_token()),
-    )
-    ui = OperatorUI(session, host="127.0.0.2", port=0)
-    stop = threading.Event()
-    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
-    loop.start()
-    ui.start()
-    yield vehicle, session, ui
-    stop.set()
-    loop.join(timeout=3)
-    ui.stop()
-    vehicle.close()
+    with running_console("127.0.0.2", token=ControlGate.new_token()) as c:
+        yield c
 
 
 def test_off_loopback_a_page_without_the_token_cannot_drive(remote_console, open_page):

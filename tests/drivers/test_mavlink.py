@@ -129,7 +129,8 @@ def test_no_vehicle_is_a_timeout_and_bad_urls_are_config_errors():
 
 
 # ------------------------------------------------------------ peers in another process
-def test_px4_offboard_over_tcp_with_a_peer_in_another_process():
+def px4_peer_over_tcp(duration_s: float):
+    """A simulated PX4 in another process, serving TCP on a free port."""
     port = free_port()
     peer = PeerProcess(
         "drivers.sim.mavlink_peer",
@@ -138,9 +139,14 @@ def test_px4_offboard_over_tcp_with_a_peer_in_another_process():
         "--autopilot",
         "px4",
         "--duration",
-        "12",
+        str(duration_s),
         ready="mavlink peer",
     )
+    return peer, port
+
+
+def test_px4_offboard_over_tcp_with_a_peer_in_another_process():
+    peer, port = px4_peer_over_tcp(duration_s=12)
     try:
         with open_vehicle(f"mavlink://tcp:127.0.0.1:{port}?autopilot=px4") as vehicle:
             vehicle.takeoff(1.5)  # pre-streams, OFFBOARD (the peer refuses it without), arms
@@ -323,17 +329,7 @@ def test_px4_takeoff_is_refused_without_a_position_to_climb_by():
 
 
 def test_a_tcp_link_that_drops_mid_flight_stops_fast_and_says_so():
-    port = free_port()
-    peer = PeerProcess(
-        "drivers.sim.mavlink_peer",
-        "--connect",
-        f"tcpin:127.0.0.1:{port}",
-        "--autopilot",
-        "px4",
-        "--duration",
-        "30",
-        ready="mavlink peer",
-    )
+    peer, port = px4_peer_over_tcp(duration_s=30)
     try:
         vehicle = open_vehicle(f"mavlink://tcp:127.0.0.1:{port}?autopilot=px4")
         vehicle.takeoff(1.0)
