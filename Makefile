@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench bench-drivers eval pose lint chromium install install-test
+.PHONY: run test bench bench-drivers bench-console eval pose lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,9 @@ bench: $(VENV)/.installed-test
 
 bench-drivers: $(VENV)/.installed-test
 	$(PY) -m tests.bench.bench_drivers
+
+bench-console: $(VENV)/.installed-test chromium
+	$(PY) -m tests.bench.bench_console
 
 # OpenCV's contrib trackers (CSRT, KCF) live in their own venv: never beside
 # opencv-python-headless in the app's

@@ -52,6 +52,7 @@ class Snapshot:
     telemetry: Telemetry | None
     speed_limit_m_s: float
     cycle_s: float
+    glass_to_command_s: float  # the frame in hand -> its command handed to the driver
     cycles: int
     notices: tuple[str, ...] = ()  # said during this cycle
 
@@ -123,6 +124,7 @@ class Session:
         except StopIteration:
             self.vehicle.stop()
             raise
+        t_frame = time.perf_counter()
         for intent in self.inbox.drain():
             self._apply(intent, frame)
         telemetry = self.vehicle.telemetry()
@@ -163,6 +165,7 @@ class Session:
             if self.estopped:
                 cmd = STOP
             sent = self.vehicle.send(cmd)
+        glass_to_command_s = time.perf_counter() - t_frame
         self.sent.append((frame.stamp_s, sent))
         if len(self.sent) > 10000:
             del self.sent[:5000]
@@ -177,6 +180,7 @@ class Session:
             telemetry,
             self.speed_limit_m_s,
             time.perf_counter() - t0,
+            glass_to_command_s,
             self.cycles,
             self._take_notices(),
         )
