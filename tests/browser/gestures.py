@@ -60,7 +60,19 @@ def scene_box(page) -> dict:
 
 
 def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
-    """Drag a box around a poster on the panorama, as an operator would."""
+    """Drag a box around a poster on the panorama, as an operator would, until the drag
+    reaches the server: under load the page's pointer throttle can swallow a quick
+    gesture whole (shared/notes/viser-in-the-browser.md), which is the test's browser,
+    not the console. Whatever the console then does with it is the test's business."""
+    for _ in range(3):
+        seen = ui.drags_seen
+        _drag_once(page, ui, client, vehicle, poster)
+        if wait_for(lambda seen=seen: ui.drags_seen > seen, 3.0):
+            return
+    raise AssertionError("three drags never reached the server")
+
+
+def _drag_once(page, ui, client, vehicle, poster) -> None:
     box = scene_box(page)
     corners = poster_designation(vehicle.sim, poster)
     pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
