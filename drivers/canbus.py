@@ -17,8 +17,6 @@ from drivers.errors import VehicleConnectionError, VehicleNotAvailableError
 
 # SocketCAN error-frame classes (linux/can/error.h), carried in the identifier
 CAN_ERR_BUSOFF = 0x00000040
-CAN_ERR_BUSERROR = 0x00000080
-CAN_ERR_CRTL = 0x00000004
 
 DEAD_AFTER_FAILURES = 20  # consecutive failed reads before the bus is called dead
 
