@@ -59,20 +59,32 @@ def scene_box(page) -> dict:
     return best
 
 
+def element_at(page, x: float, y: float) -> str:
+    """What the page has at a point: the tag and class of the topmost element."""
+    return page.evaluate(
+        "([x, y]) => { const e = document.elementFromPoint(x, y);"
+        " return e ? e.tagName + '.' + (e.className.baseVal ?? e.className) : 'nothing'; }",
+        [x, y],
+    )
+
+
 def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
     """Drag a box around a poster on the panorama, as an operator would, until the drag
     reaches the server: under load the page's pointer throttle can swallow a quick
-    gesture whole (shared/notes/viser-in-the-browser.md), which is the test's browser,
-    not the console. Whatever the console then does with it is the test's business."""
-    for _ in range(3):
+    gesture whole, and a notification arriving late can cover the canvas
+    (shared/notes/viser-in-the-browser.md); that is the test's browser, not the console.
+    Whatever the console then does with the drag is the test's business."""
+    seen_at = []
+    for _ in range(4):
         seen = ui.drags_seen
-        _drag_once(page, ui, client, vehicle, poster)
-        if wait_for(lambda seen=seen: ui.drags_seen > seen, 3.0):
+        seen_at.append(_drag_once(page, ui, client, vehicle, poster))
+        if wait_for(lambda seen=seen: ui.drags_seen > seen, 5.0):
             return
-    raise AssertionError("three drags never reached the server")
+    raise AssertionError(f"four drags never reached the server; under the pointer: {seen_at}")
 
 
-def _drag_once(page, ui, client, vehicle, poster) -> None:
+def _drag_once(page, ui, client, vehicle, poster) -> str:
+    """One slow drag (about 0.5 s, as a hand makes it); returns what was under its start."""
     box = scene_box(page)
     corners = poster_designation(vehicle.sim, poster)
     pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
@@ -80,8 +92,19 @@ def _drag_once(page, ui, client, vehicle, poster) -> None:
     sx0, sy0 = screen_of(ui, client, ui.layout.panorama, x0, y0, box)
     sx1, sy1 = screen_of(ui, client, ui.layout.panorama, x1, y1, box)
     assert sx1 - sx0 > 4 and sy1 - sy0 > 4
+    for _ in range(20):  # a notification over the start point: close it and look again
+        close_notifications(page)
+        under = element_at(page, sx0, sy0)
+        if under.startswith("CANVAS") and element_at(page, sx1, sy1).startswith("CANVAS"):
+            break
+        time.sleep(0.25)
     page.mouse.move(sx0, sy0)
+    time.sleep(0.05)
     page.mouse.down()
-    page.mouse.move((sx0 + sx1) / 2, (sy0 + sy1) / 2, steps=4)
-    page.mouse.move(sx1, sy1, steps=4)
+    for i in range(1, 9):
+        f = i / 8
+        page.mouse.move(sx0 + f * (sx1 - sx0), sy0 + f * (sy1 - sy0))
+        time.sleep(0.04)
+    time.sleep(0.05)
     page.mouse.up()
+    return under
