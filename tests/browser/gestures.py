@@ -68,19 +68,41 @@ def element_at(page, x: float, y: float) -> str:
     )
 
 
+POINTER_LOG = """() => {
+  if (!window.__pointerLog) {
+    const log = (window.__pointerLog = {});
+    for (const kind of ["pointerdown", "pointermove", "pointerup", "pointercancel",
+                        "gotpointercapture", "lostpointercapture"]) {
+      window.addEventListener(kind, () => { log[kind] = (log[kind] || 0) + 1; }, true);
+    }
+  }
+  return JSON.stringify(window.__pointerLog);
+}"""
+
+
 def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
     """Drag a box around a poster on the panorama, as an operator would, until the drag
-    reaches the server: under load the page's pointer throttle can swallow a quick
-    gesture whole, and a notification arriving late can cover the canvas
-    (shared/notes/viser-in-the-browser.md); that is the test's browser, not the console.
-    Whatever the console then does with the drag is the test's business."""
+    reaches the server: under load the page can ignore a press, and a notification
+    arriving late can cover the canvas (shared/notes/viser-in-the-browser.md); that is
+    the test's browser, not the console. Whatever the console then does with the drag is
+    the test's business."""
     seen_at = []
-    for _ in range(4):
+    for _ in range(5):
         seen = ui.drags_seen
-        seen_at.append(_drag_once(page, ui, client, vehicle, poster))
+        page.evaluate(POINTER_LOG)
+        under = _drag_once(page, ui, client, vehicle, poster)
+        seen_at.append((under, page.evaluate(POINTER_LOG)))
         if wait_for(lambda seen=seen: ui.drags_seen > seen, 5.0):
             return
-    raise AssertionError(f"four drags never reached the server; under the pointer: {seen_at}")
+        # the page ignored the press (no pointer capture): seen under load on a page still
+        # loading, and once on a page whose gesture state had stuck; a window blur is
+        # viser's own reset of that state
+        page.evaluate("window.dispatchEvent(new Event('blur'))")
+    raise AssertionError(
+        f"five drags never reached the server; under the pointer, and the page's pointer"
+        f" events so far: {seen_at}; this client {client.client_id} among"
+        f" {sorted(ui.server.get_clients())}"
+    )
 
 
 def _drag_once(page, ui, client, vehicle, poster) -> str:
