@@ -24,6 +24,7 @@ import numpy as np
 import viser
 
 from app.control import ControlGate, is_loopback_only
+from app.image_page import CAMERA_FOV_RAD, ImagePlane, hold_camera, plane_point, screen_ray
 from app.intents import Cancel, Designate, FlightCommand, Resume, SetSpeedLimit
 from app.session import Session, Snapshot
 from drivers.errors import ConfigError
@@ -32,42 +33,12 @@ from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
 UNITS_PER_PX = 0.01  # scene units per image pixel
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
 PINGS_IN_FLIGHT = 3
-CAMERA_FOV_RAD = math.radians(60.0)
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
     "recovering": (255, 200, 0),
     "wide search": (255, 120, 0),
     "lost": (255, 40, 40),
 }
-
-
-@dataclass(frozen=True)
-class ImagePlane:
-    """An image shown on the scene plane z = 0: +x image right, +y image down."""
-
-    name: str
-    width_px: int
-    height_px: int
-    centre_xy: tuple[float, float]
-    units_per_px: float
-
-    def _top_left(self) -> tuple[float, float]:
-        return (
-            self.centre_xy[0] - self.width_px * self.units_per_px / 2,
-            self.centre_xy[1] - self.height_px * self.units_per_px / 2,
-        )
-
-    def pixel_of(self, x: float, y: float) -> tuple[float, float]:
-        """Image pixel (pixel centres at integers) of a point on the plane."""
-        left, top = self._top_left()
-        return (x - left) / self.units_per_px - 0.5, (y - top) / self.units_per_px - 0.5
-
-    def point_of(self, px: float, py: float) -> tuple[float, float]:
-        left, top = self._top_left()
-        return left + (px + 0.5) * self.units_per_px, top + (py + 0.5) * self.units_per_px
-
-    def contains(self, px: float, py: float) -> bool:
-        return -0.5 <= px <= self.width_px - 0.5 and -0.5 <= py <= self.height_px - 0.5
 
 
 @dataclass(frozen=True)
@@ -93,32 +64,6 @@ class Layout:
         t = math.tan(CAMERA_FOV_RAD / 2)
         half_w = self.panorama.width_px * self.panorama.units_per_px / 2 * 1.02
         return max(half_w / (t * max(aspect, 0.1)), self.total_height / 2 * 1.02 / t)
-
-
-def screen_ray(wxyz, position, fov_rad: float, aspect: float, u: float, v: float):
-    """World ray (origin, direction) through screen point (u, v) in 0..1 (OpenCV style)."""
-    w, x, y, z = wxyz
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    t = math.tan(fov_rad / 2)
-    d = R @ np.array([(2 * u - 1) * t * aspect, (2 * v - 1) * t, 1.0])
-    return np.asarray(position, dtype=np.float64), d / np.linalg.norm(d)
-
-
-def plane_point(origin: np.ndarray, direction: np.ndarray) -> tuple[float, float] | None:
-    """Where a ray meets the image plane z = 0, or None if it does not."""
-    if abs(direction[2]) < 1e-12:
-        return None
-    t = -origin[2] / direction[2]
-    if t <= 0:
-        return None
-    p = origin + t * direction
-    return float(p[0]), float(p[1])
 
 
 class OperatorUI:
@@ -333,18 +278,7 @@ class OperatorUI:
             self.take_control(client)  # the first page on a loopback console drives
         self._refresh_roles()
 
-        def snap_back(cam) -> None:  # the page is a 2D console: keep the camera still
-            home = np.array([0.0, 0.0, -self.layout.fit_distance(cam.aspect)])
-            if (
-                np.linalg.norm(np.asarray(cam.position) - home) > 1e-4
-                or abs(cam.fov - CAMERA_FOV_RAD) > 1e-6
-            ):
-                with client.atomic():
-                    cam.fov = CAMERA_FOV_RAD
-                    cam.position, cam.look_at, cam.up_direction = home, (0, 0, 0), (0, -1, 0)
-
-        client.camera.on_update(snap_back)
-        snap_back(client.camera)
+        hold_camera(client, self.layout.fit_distance)
 
     def _on_rect(self, event) -> None:
         self.drags_seen += 1

@@ -26,6 +26,8 @@ import numpy as np
 
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
+from tracking.box_corners import CornersNotFound, detect_corners
+from tracking.box_target import PINHOLE_FROM_CV, load_box_target, refine_clicks
 from tracking.frames import Pose, rotation_from_rpy
 from tracking.omnicam import PinholeCamera
 from tracking.pose import (
@@ -38,20 +40,14 @@ from tracking.pose import (
     vehicle_in_world,
 )
 
-# box frame (right-handed): origin at the bottom-front-left corner, x along the front (to
-# the right as the camera sees it), y up, z out of the front face (toward the camera)
-CORNERS_5 = np.array([[0, 0, 0], [0, 0.3, 0], [0.5, 0.3, 0], [0.5, 0.3, -0.4], [0, 0.3, -0.4]])
+# the box, its five clicked corners (the bottom-front-left reference and the four top
+# ones) and where it stands: static/targets/posit_box.json
+TARGET = load_box_target("posit_box")
+CORNERS_5 = TARGET.clicked_points_m
 F_PX, W, H = 500.0, 640, 480
+C_PX = ((W - 1) / 2, (H - 1) / 2)
 # OpenCV camera axes (x right, y down, z forward) in the pinhole's frame (x forward, y left)
-R_PIN_CV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-
-
-def box_to_world() -> np.ndarray:
-    """T_world_box for posit_lab.json's target box (front face toward -x)."""
-    # box centre (3.8, 0), size x 0.4 (depth), y 0.5 (width), z 0.3 (height)
-    origin = np.array([3.6, 0.25, 0.0])  # bottom-front-left seen from -x: y = +0.25 is left
-    R = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # box x->-y, y->z, z->-x
-    return homogeneous(R, origin)
+R_PIN_CV = PINHOLE_FROM_CV
 
 
 def rot_err_deg(Ra, Rb) -> float:
@@ -182,15 +178,15 @@ def speed(rng) -> list[str]:
     return lines
 
 
-def simulated_flight(rng, refine_pose: bool) -> list[str]:
+def simulated_flight(rng, refine_pose: bool, automatic: bool = False) -> list[str]:
     world = load_world("posit_lab.json")
     cam = PinholeCamera(F_PX, F_PX, (W - 1) / 2, (H - 1) / 2, W, H)
     rc = RayCaster(world, cam)
-    T_wb = box_to_world()
+    T_wb = TARGET.world_from_box
     corners_w = (T_wb[:3, :3] @ CORNERS_5.T).T + T_wb[:3, 3]
     T_vc = homogeneous(R_PIN_CV, np.zeros(3))  # camera on the vehicle: forward, at its centre
     errs = []
-    n = 0
+    n = missed = 0
     while n < 17:
         pose = Pose(
             rng.uniform(1.0, 2.4),
@@ -217,18 +213,17 @@ def simulated_flight(rng, refine_pose: bool) -> list[str]:
         if np.any(np.abs(truth_px) > [W / 2 - 12, H / 2 - 12]):
             continue
         img = rc.render(pose, 0.0, ImagingEffects(noise_std=2.0, blooming=False))
-        clicks = truth_px + rng.normal(0, 1.0, truth_px.shape)  # the operator's clicks
-        pts = (clicks + [(W - 1) / 2, (H - 1) / 2]).astype(np.float32).reshape(-1, 1, 2)
-        cv2.cornerSubPix(
-            img, pts, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.01)
-        )
-        meas = pts.reshape(-1, 2) - [(W - 1) / 2, (H - 1) / 2]
-        try:
-            est = posit(CORNERS_5, meas, F_PX)
-            if refine_pose:
-                est = refine(est, CORNERS_5, meas, F_PX)
-        except PoseError:
-            continue
+        if automatic:  # no clicks: the detector finds and labels the silhouette's corners
+            rng.normal(0, 1.0, truth_px.shape)  # the hand's noise, drawn: the same 17 places
+            try:
+                est = detect_corners(img, TARGET.corners_m, F_PX, C_PX, TARGET.prior).pose
+            except CornersNotFound:
+                missed += 1
+                continue
+        else:
+            est = clicked_pose(img, truth_px, rng, refine_pose)
+            if est is None:
+                continue
         T_wv = vehicle_in_world(T_wb, homogeneous(est.R, est.t), T_vc)
         p_est, rpy_est = position_and_rpy(T_wv)
         d = np.concatenate(
@@ -249,12 +244,26 @@ def simulated_flight(rng, refine_pose: bool) -> list[str]:
         n += 1
     e = np.array(errs)
     name = "POSIT + refine" if refine_pose else "POSIT (the seed)"
+    if automatic:
+        name = f"automatic corners ({missed} images without a detection)"
     rows = [
         f"| {name}: maximum | " + " | ".join(f"{v:.2f}" for v in e.max(axis=0)) + " |",
         f"| {name}: minimum | " + " | ".join(f"{v:.2f}" for v in e.min(axis=0)) + " |",
         f"| {name}: mean | " + " | ".join(f"{v:.2f}" for v in e.mean(axis=0)) + " |",
     ]
     return rows
+
+
+def clicked_pose(img, truth_px, rng, refine_pose: bool):
+    """The operator's clicks on the 5 corners (the truth plus 1 px of hand), refined to
+    sub-pixel on the image, then POSIT; None when the points give no pose."""
+    clicks = truth_px + rng.normal(0, 1.0, truth_px.shape)
+    meas = refine_clicks(img, clicks + C_PX) - C_PX
+    try:
+        est = posit(CORNERS_5, meas, F_PX)
+        return refine(est, CORNERS_5, meas, F_PX) if refine_pose else est
+    except PoseError:
+        return None
 
 
 def main(argv=None) -> int:
@@ -269,8 +278,10 @@ def main(argv=None) -> int:
     )
     print("| | x (cm) | y (cm) | z (cm) | roll (deg) | pitch (deg) | yaw (deg) |")
     print("|---|---|---|---|---|---|---|")
-    for line in simulated_flight(np.random.default_rng(a.seed), False) + simulated_flight(
-        np.random.default_rng(a.seed), True
+    for line in (
+        simulated_flight(np.random.default_rng(a.seed), False)
+        + simulated_flight(np.random.default_rng(a.seed), True)
+        + simulated_flight(np.random.default_rng(a.seed), True, automatic=True)
     ):
         print(line)
     print(

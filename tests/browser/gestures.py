@@ -76,7 +76,16 @@ POINTER_LOG = """() => {
       window.addEventListener(kind, () => { log[kind] = (log[kind] || 0) + 1; }, true);
     }
   }
-  return JSON.stringify(window.__pointerLog);
+  const p = window.__viserPointer, m = window.__viserMutable;
+  return JSON.stringify({
+    ...window.__pointerLog,
+    gesture: p ? p.getGesture().kind : "?",
+    locks: p ? p.cameraLockReasons() : "?",
+    canvas: m && m.canvas ? [m.canvas.clientWidth, m.canvas.clientHeight] : "?",
+    queue: m ? [m.messageQueue.length, m.getRenderRequestState] : "?",
+    nodes: window.__viserSceneTree ? Object.keys(window.__viserSceneTree.getState()).length : "?",
+    captured: m && m.canvas ? m.canvas.hasPointerCapture(1) : "?",
+  });
 }"""
 
 
@@ -90,8 +99,10 @@ def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
     for _ in range(5):
         seen = ui.drags_seen
         page.evaluate(POINTER_LOG)
+        cam_before = client.camera.update_timestamp
         under = _drag_once(page, ui, client, vehicle, poster)
-        seen_at.append((under, page.evaluate(POINTER_LOG)))
+        moved = client.camera.update_timestamp != cam_before
+        seen_at.append((under, page.evaluate(POINTER_LOG), f"camera moved: {moved}"))
         if wait_for(lambda seen=seen: ui.drags_seen > seen, 5.0):
             return
         # the page ignored the press (no pointer capture): seen under load on a page still
@@ -106,7 +117,7 @@ def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
 
 
 def _drag_once(page, ui, client, vehicle, poster) -> str:
-    """One slow drag (about 0.5 s, as a hand makes it); returns what was under its start."""
+    """One slow drag (about 0.5 s, as a hand makes it); says what was under its start."""
     box = scene_box(page)
     corners = poster_designation(vehicle.sim, poster)
     pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
@@ -123,10 +134,34 @@ def _drag_once(page, ui, client, vehicle, poster) -> str:
     page.mouse.move(sx0, sy0)
     time.sleep(0.05)
     page.mouse.down()
+    # hold still until the page has taken the press (its gesture state, which viser
+    # exposes for tests), as a hand pauses before it drags: under load a drag that moves
+    # on at once was seen to be ignored whole
+    deadline = time.monotonic() + 1.5
+    gesture = "?"
+    while time.monotonic() < deadline:
+        gesture = page.evaluate(
+            "() => window.__viserPointer ? window.__viserPointer.getGesture().kind : '?'"
+        )
+        if gesture == "scene-rect-select":
+            break
+        time.sleep(0.05)
     for i in range(1, 9):
         f = i / 8
         page.mouse.move(sx0 + f * (sx1 - sx0), sy0 + f * (sy1 - sy0))
         time.sleep(0.04)
     time.sleep(0.05)
     page.mouse.up()
-    return under
+    return f"{under} (gesture after the press: {gesture})"
+
+
+def designate_poster(ui, vehicle, poster="poster-astronaut") -> None:
+    """The console's designation of the poster without the browser's gesture, for tests
+    whose subject is elsewhere (the deadman, the space bar): through the same mapping
+    the drag's box takes, from the panorama's plane on."""
+    corners = poster_designation(vehicle.sim, poster)
+    pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
+    (x0, y0), (x1, y1) = pix.min(axis=0) - 1, pix.max(axis=0) + 1
+    plane = ui.layout.panorama
+    box = [plane.point_of(x, y) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    assert ui.designate_plane_box(np.array(box)) == "designated"

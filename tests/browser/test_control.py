@@ -7,7 +7,7 @@ import pytest
 
 from app.control import ControlGate
 from tests.browser.conftest import running_console
-from tests.browser.gestures import close_notifications, drag_poster, wait_for
+from tests.browser.gestures import close_notifications, designate_poster, drag_poster, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -52,8 +52,8 @@ def test_a_watcher_cannot_drive_until_it_takes_control(console, open_page):
     assert wait_for(lambda: session.estopped and stopped(vehicle), 1.0)
     page_b.get_by_role("button", name="Resume (release E-STOP)").click()
     assert wait_for(lambda: not session.estopped, 3)
-    # the space bar, from the watcher's page
-    drag_poster(page_b, ui, client_b, vehicle)
+    # the space bar, from the watcher's page (the drag was tested above: designate here)
+    designate_poster(ui, vehicle)
     assert wait_for(lambda: driving(vehicle), 10), session.mode_status
     page_a.mouse.click(300, 950)  # focus the page (not a button: space would press it)
     page_a.keyboard.press("Space")
@@ -71,7 +71,7 @@ def test_a_closed_or_frozen_controlling_page_stops_the_vehicle(console, open_pag
     assert wait_for(lambda: ui.frames_shown > 3, 30)
     assert wait_for(lambda: ui.gate.live(), 5)
     time.sleep(0.5)
-    drag_poster(page, ui, client, vehicle)
+    designate_poster(ui, vehicle)  # the subject is the heartbeat, not the drag
     assert wait_for(lambda: driving(vehicle), 10), session.mode_status
     # the page's JavaScript hangs for 6 s: the socket stays open, the heartbeat stops
     page.evaluate("setTimeout(() => { const t = Date.now(); while (Date.now() - t < 6000) {} })")
@@ -83,7 +83,7 @@ def test_a_closed_or_frozen_controlling_page_stops_the_vehicle(console, open_pag
     assert wait_for(lambda: ui.gate.live(), 5)
     assert stopped(vehicle) and not session.driving
     # driving again, then the tab closes
-    drag_poster(page, ui, client, vehicle)
+    designate_poster(ui, vehicle)
     assert wait_for(lambda: driving(vehicle), 10), session.mode_status
     page.close()
     t0 = time.monotonic()

@@ -6,18 +6,17 @@ from __future__ import annotations
 import math
 import socket
 
-import cv2
 import numpy as np
 
 from drivers import open_vehicle
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
-from tests.bench.pose_experiment import CORNERS_5, F_PX, R_PIN_CV, H, W, box_to_world
+from tests.bench.pose_experiment import CORNERS_5, F_PX, R_PIN_CV, TARGET, H, W
 from tests.drivers.helpers import free_port, wait_for
-from tracking.frames import Pose, rpy_from_rotation
+from tracking.box_target import refine_clicks, vehicle_from_cv_camera, vehicle_pose
+from tracking.frames import Pose
 from tracking.omnicam import PinholeCamera
-from tracking.pose import homogeneous, posit, refine, vehicle_in_world
 
 
 def test_posit_pose_goes_out_as_vision_position_estimate():
@@ -25,22 +24,17 @@ def test_posit_pose_goes_out_as_vision_position_estimate():
     rc = RayCaster(
         load_world("posit_lab.json"), PinholeCamera(F_PX, F_PX, (W - 1) / 2, (H - 1) / 2, W, H)
     )
-    T_wb = box_to_world()
+    T_wb = TARGET.world_from_box
     corners_w = (T_wb[:3, :3] @ CORNERS_5.T).T + T_wb[:3, 3]
     cvp = truth.to_body(corners_w) @ R_PIN_CV
     truth_px = F_PX * cvp[:, :2] / cvp[:, 2:3]
     img = rc.render(truth, 0.0, ImagingEffects(noise_std=2.0, blooming=False))
     rng = np.random.default_rng(5)
-    pts = truth_px + rng.normal(0, 1.0, truth_px.shape) + [(W - 1) / 2, (H - 1) / 2]
-    pts = pts.astype(np.float32).reshape(-1, 1, 2)  # the operator's clicks, refined
-    cv2.cornerSubPix(
-        img, pts, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.01)
+    clicks = truth_px + rng.normal(0, 1.0, truth_px.shape) + [(W - 1) / 2, (H - 1) / 2]
+    camera = PinholeCamera(F_PX, F_PX, (W - 1) / 2, (H - 1) / 2, W, H)
+    estimate, _ = vehicle_pose(
+        TARGET, CORNERS_5, refine_clicks(img, clicks), camera, vehicle_from_cv_camera(Pose())
     )
-    meas = pts.reshape(-1, 2) - [(W - 1) / 2, (H - 1) / 2]
-    est = refine(posit(CORNERS_5, meas, F_PX), CORNERS_5, meas, F_PX)
-    T_wv = vehicle_in_world(T_wb, homogeneous(est.R, est.t), homogeneous(R_PIN_CV, np.zeros(3)))
-    roll, pitch, yaw = rpy_from_rotation(T_wv[:3, :3])
-    estimate = Pose(*T_wv[:3, 3], roll, pitch, yaw)
 
     port = free_port(socket.SOCK_DGRAM)
     peer = MavlinkQuadrotorPeer(f"udpout:127.0.0.1:{port}", "ardupilot").start()
