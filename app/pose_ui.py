@@ -26,7 +26,8 @@ from app.image_page import CAMERA_FOV_RAD, ImagePlane, hold_camera, pixel_of_cli
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.camera import CameraSource
 from drivers.errors import ConfigError, VehicleError
-from tracking.box_corners import CornersNotFound, detect_corners
+from tracking.box_corners import CornersNotFound
+from tracking.box_corners import detect_corners as find_box_corners
 from tracking.box_target import (
     BoxTarget,
     refine_clicks,
@@ -35,7 +36,7 @@ from tracking.box_target import (
 )
 from tracking.frames import Pose, rot_x
 from tracking.omnicam import PinholeCamera
-from tracking.pose import PoseError
+from tracking.pose import PoseError, homogeneous
 
 UNITS_PER_PX = 0.01
 DIORAMA_M = 2.0  # scene units per metre
@@ -207,7 +208,7 @@ class PoseRoom:
     def _build_diorama(self) -> None:
         s = self.server
         R = diorama_rotation()
-        self.diorama = s.scene.add_frame(
+        s.scene.add_frame(
             "/diorama",
             show_axes=False,
             scale=DIORAMA_M,
@@ -281,7 +282,7 @@ class PoseRoom:
             return None
         m = self.model
         try:
-            det = detect_corners(
+            det = find_box_corners(
                 still.image,
                 self.target.corners_m,
                 0.5 * (m.fx + m.fy),
@@ -340,7 +341,8 @@ class PoseRoom:
             while not self._stop.is_set():
                 frame = self.camera.read()  # paces the loop (a real or realtime camera)
                 telemetry = self.vehicle.telemetry()
-                self.live = Still(frame.image, _truth(telemetry), frame.stamp_s)
+                truth = telemetry.pose if telemetry is not None else None
+                self.live = Still(frame.image, truth, frame.stamp_s)
                 self._drive()
                 if time.monotonic() - last_draw >= period:
                     last_draw = time.monotonic()
@@ -401,7 +403,7 @@ class PoseRoom:
             if pose is None:
                 handle.visible = False
                 continue
-            T = pose_matrix(pose) @ self.vehicle_from_camera
+            T = homogeneous(pose.rotation, pose.position_m) @ self.vehicle_from_camera
             handle.wxyz = vtf.SO3.from_matrix(T[:3, :3]).wxyz
             handle.position = tuple(T[:3, 3])
             handle.visible = True
@@ -431,16 +433,6 @@ class PoseRoom:
         if self._thread.is_alive():
             self._thread.join(timeout=3.0)
         self.server.stop()
-
-
-def pose_matrix(p: Pose) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = p.rotation, p.position_m
-    return T
-
-
-def _truth(t: Telemetry | None) -> Pose | None:
-    return t.pose if t is not None and t.pose is not None else None
 
 
 def _fmt(p: Pose) -> str:

@@ -353,11 +353,6 @@ def label_corners(
     return CornerDetection(c, labels, pose)
 
 
-def _project(pose: PoseResult, P: np.ndarray, focal_px: float) -> np.ndarray:
-    Xc = P @ pose.R.T + pose.t
-    return focal_px * Xc[:, :2] / Xc[:, 2:3]
-
-
 def detect_corners(
     gray: np.ndarray,
     object_points: np.ndarray,

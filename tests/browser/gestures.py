@@ -59,6 +59,13 @@ def scene_box(page) -> dict:
     return best
 
 
+def poster_box_px(ui, vehicle, poster: str):
+    """The panorama pixels (top-left, bottom-right) of a box around a poster, 1 px wide of it."""
+    corners = poster_designation(vehicle.sim, poster)
+    pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
+    return pix.min(axis=0) - 1, pix.max(axis=0) + 1
+
+
 def element_at(page, x: float, y: float) -> str:
     """What the page has at a point: the tag and class of the topmost element."""
     return page.evaluate(
@@ -119,9 +126,7 @@ def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
 def _drag_once(page, ui, client, vehicle, poster) -> str:
     """One slow drag (about 0.5 s, as a hand makes it); says what was under its start."""
     box = scene_box(page)
-    corners = poster_designation(vehicle.sim, poster)
-    pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
-    (x0, y0), (x1, y1) = pix.min(axis=0) - 1, pix.max(axis=0) + 1
+    (x0, y0), (x1, y1) = poster_box_px(ui, vehicle, poster)
     sx0, sy0 = screen_of(ui, client, ui.layout.panorama, x0, y0, box)
     sx1, sy1 = screen_of(ui, client, ui.layout.panorama, x1, y1, box)
     assert sx1 - sx0 > 4 and sy1 - sy0 > 4
@@ -159,9 +164,7 @@ def designate_poster(ui, vehicle, poster="poster-astronaut") -> None:
     """The console's designation of the poster without the browser's gesture, for tests
     whose subject is elsewhere (the deadman, the space bar): through the same mapping
     the drag's box takes, from the panorama's plane on."""
-    corners = poster_designation(vehicle.sim, poster)
-    pix = ui.panorama.direction_to_pixel(corners[:, 0], corners[:, 1])
-    (x0, y0), (x1, y1) = pix.min(axis=0) - 1, pix.max(axis=0) + 1
+    (x0, y0), (x1, y1) = poster_box_px(ui, vehicle, poster)
     plane = ui.layout.panorama
     box = [plane.point_of(x, y) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
     assert ui.designate_plane_box(np.array(box)) == "designated"
