@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from tracking.frames import rpy_from_rotation
@@ -43,86 +44,122 @@ def _inputs(object_points, image_points, focal_px) -> tuple[np.ndarray, np.ndarr
     if M.shape[0] < 4:
         raise PoseError(f"need at least 4 points, got {M.shape[0]}")
     f = float(focal_px)
-    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(m)) and math.isfinite(f) and f > 0):
+    # one sum each: a NaN or an infinity (or values so large they overflow) shows in it
+    if not (math.isfinite(float(M.sum()) + float(m.sum())) and math.isfinite(f) and f > 0):
         raise PoseError("points and focal length must be finite (and the focal length > 0)")
     return M, m, f
 
 
-def _object_matrix(M: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    """(rank, pseudo-inverse B, thinnest direction) of the spread about the first point.
+@dataclass(frozen=True, eq=False)
+class _ObjectModel:
+    """What POSIT needs of an object, computed once per object (one SVD of the spread
+    about the first point): the object matrix is the same for every image."""
 
-    One SVD serves both the coplanarity test and the object matrix."""
-    A = M[1:] - M[0]
-    U, s, vt = np.linalg.svd(A, full_matrices=False)
-    if s[0] <= 0:
-        return 0, np.zeros((3, len(A))), vt[-1]
-    keep = s > 1e-6 * s[0]
-    rank = int(keep.sum())
-    B = (vt[keep].T / s[keep]) @ U[:, keep].T
-    return rank, B, vt[-1]
+    A: np.ndarray  # (N-1, 3) spread about the reference point
+    rank: int
+    thinness: float  # smallest / largest singular value: 0 for a planar object
+    B: np.ndarray  # (3, N-1) pseudo-inverse of A (full rank)
+    B_plane: np.ndarray  # (3, N-1) rank-2 pseudo-inverse (the coplanar solver)
+    normal: np.ndarray  # (3,) the thinnest direction: the plane's normal
+    spread: np.ndarray  # (N-1,) |M_i - M_0|
 
 
-def _plane_rank(M: np.ndarray) -> tuple[int, np.ndarray]:
-    rank, _, u = _object_matrix(M)
-    return rank, u
+_MODELS: dict[bytes, _ObjectModel] = {}
+
+
+def _object_model(M: np.ndarray) -> _ObjectModel:
+    key = M.tobytes()
+    model = _MODELS.get(key)
+    if model is None:
+        A = M[1:] - M[0]
+        U, s, vt = np.linalg.svd(A, full_matrices=False)
+        if s[0] <= 0:
+            rank, thin = 0, 0.0
+            B = B_plane = np.zeros((3, len(A)))
+        else:
+            keep = s > 1e-6 * s[0]
+            rank = int(keep.sum())
+            thin = float(s[2] / s[0]) if len(s) == 3 else 0.0
+            B = (vt[keep].T / s[keep]) @ U[:, keep].T
+            B_plane = (vt[:2].T / s[:2]) @ U[:, :2].T if len(s) >= 2 else B
+        normal = vt[-1] if len(vt) == 3 else np.cross(vt[0], vt[1])
+        spread = np.sqrt((A * A).sum(axis=1))
+        for a in (A, B, B_plane, normal, spread):
+            a.flags.writeable = False  # shared between calls
+        model = _ObjectModel(A, rank, thin, B, B_plane, normal, spread)
+        if len(_MODELS) > 64:  # a handful of targets in practice; never grow unbounded
+            _MODELS.clear()
+        _MODELS[key] = model
+    return model
 
 
 THIN = 0.02  # spread across / along below this: treat the object as planar
 
 
-def _thinness(M: np.ndarray) -> float:
-    s = np.linalg.svd(M[1:] - M[0], compute_uv=False)
-    return float(s[2] / s[0]) if len(s) == 3 and s[0] > 0 else 0.0
-
-
-def _planar_object_matrix(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rank-2 pseudo-inverse of the spread and the plane's normal: the coplanar solver
-    needs I0, J0 in the plane, also when the points are only nearly coplanar."""
-    A = M[1:] - M[0]
-    U, s, vt = np.linalg.svd(A, full_matrices=False)
-    B = (vt[:2].T / s[:2]) @ U[:, :2].T
-    return B, vt[-1] if len(vt) == 3 else np.cross(vt[0], vt[1])
+def _reprojection(R, t, M, m, f) -> tuple[np.ndarray, np.ndarray, float]:
+    """Camera-frame points (N, 3), image residuals (N, 2) in px and their RMS; the RMS is
+    infinite when a point is not in front of the camera."""
+    Xc = np.dot(M, R.T)
+    Xc += t
+    z = Xc[:, 2:3]
+    if z.min() <= 0:
+        return Xc, Xc[:, :2], math.inf
+    d = Xc[:, :2] * (f / z) - m
+    return Xc, d, math.sqrt(np.vdot(d, d) / len(M))
 
 
 def reprojection_rms(R, t, object_points, image_points, focal_px) -> float:
-    Xc = np.asarray(object_points, float) @ np.asarray(R).T + np.asarray(t)
-    p = focal_px * Xc[:, :2] / Xc[:, 2:3]
-    return float(np.sqrt(np.mean(np.sum((p - image_points) ** 2, axis=1))))
+    """RMS reprojection error (px) of a pose; infinite when a point is not in front."""
+    M = np.asarray(object_points, dtype=np.float64)
+    m = np.asarray(image_points, dtype=np.float64)
+    return _reprojection(np.asarray(R, float), np.asarray(t, float), M, m, float(focal_px))[2]
 
 
 def nearest_rotation(R: np.ndarray) -> np.ndarray:
     """The proper rotation closest to R (Frobenius), by SVD."""
     U, _, Vt = np.linalg.svd(R)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+    (a, b, c), (d, e, g), (h, i, k) = R.tolist()
+    # det(U Vt) has the sign of det(R) (the singular values are positive)
+    if a * (e * k - g * i) - b * (d * k - g * h) + c * (d * i - e * h) < 0:
+        U[:, 2] = -U[:, 2]
+    return U @ Vt
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """3-vector cross product (np.cross costs ~20x more on vectors this small)."""
+def _unit_cross(a: list[float], b: list[float]) -> list[float]:
+    """Unit 3-vector a x b, on Python floats: numpy's per-call cost dominates at this size."""
     a0, a1, a2 = a
     b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    k = [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
+    n = math.sqrt(k[0] * k[0] + k[1] * k[1] + k[2] * k[2])
+    return [k[0] / n, k[1] / n, k[2] / n]
+
+
+def _orthonormal_rows(i: list[float], j: list[float]) -> list[list[float]]:
+    """The rotation (rows) whose first two rows are the orthonormal pair nearest to the
+    unit vectors i, j: both turned apart, symmetrically, about their bisector."""
+    c0, c1, c2 = i[0] + j[0], i[1] + j[1], i[2] + j[2]
+    d0, d1, d2 = i[0] - j[0], i[1] - j[1], i[2] - j[2]
+    nc = 1.0 / math.sqrt(2.0 * (c0 * c0 + c1 * c1 + c2 * c2))
+    nd = 1.0 / math.sqrt(2.0 * (d0 * d0 + d1 * d1 + d2 * d2))
+    r1 = [c0 * nc + d0 * nd, c1 * nc + d1 * nd, c2 * nc + d2 * nd]
+    r2 = [c0 * nc - d0 * nd, c1 * nc - d1 * nd, c2 * nc - d2 * nd]
+    return [r1, r2, _unit_cross(r1, r2)]
 
 
 def _finish(I, J, s1, s2, m0, f, M0):
     """Rotation and translation from a POS step. POSIT's translation points at the
     reference point M0; the object frame's origin is at t = T_ref - R M0."""
-    i, j = I / s1, J / s2
-    k = _cross(i, j)
-    k /= np.linalg.norm(k)
-    R = nearest_rotation(np.stack([i, j, k]))
+    rows = _orthonormal_rows([I[0] / s1, I[1] / s1, I[2] / s1], [J[0] / s2, J[1] / s2, J[2] / s2])
     Z0 = 2.0 * f / (s1 + s2)
-    t_ref = np.array([m0[0] * Z0 / f, m0[1] * Z0 / f, Z0])
-    return R, t_ref - R @ M0
-
-
-def _check_in_front(R, t, M) -> None:
-    z = M @ R[2] + t[2]
-    if np.any(z <= 0):
-        raise PoseError(
-            "the solution puts object points behind the camera: check the "
-            "correspondences and the sign of the image coordinates"
-        )
+    x0, y0 = m0.tolist()
+    p0, p1, p2 = M0.tolist()
+    (a, b, c), (d, e, g), (h, i, k) = rows
+    t = [
+        x0 * Z0 / f - (a * p0 + b * p1 + c * p2),
+        y0 * Z0 / f - (d * p0 + e * p1 + g * p2),
+        Z0 - (h * p0 + i * p1 + k * p2),
+    ]
+    return np.array(rows), np.array(t)
 
 
 def posit(
@@ -134,36 +171,48 @@ def posit(
     corrected image points move by less than tolerance_px.
     """
     M, m, f = _inputs(object_points, image_points, focal_px)
-    rank, B, _ = _object_matrix(M)  # B: the object matrix, pseudo-inverse of A
-    if rank < 3:
+    model = _object_model(M)
+    if model.rank < 3:
         raise PoseError("object points are coplanar (or collinear): use posit_coplanar")
-    A = M[1:] - M[0]
-    x, y = m[1:, 0], m[1:, 1]
-    x0, y0 = m[0]
-    eps = np.zeros(len(M) - 1)
-    prev_x = prev_y = None
+    B, m0 = model.B, m[0]
+    x_t = m[1:].T  # (2, N-1): image x and y rows
+    # I = B (x (1 + eps) - x0) with eps = A k / Z0 is I0 + Gx (k / Z0): I0, J0 and the
+    # 3x3 Gx, Gy are made once per image, so an iteration is a few 3-vector operations
+    (I0, J0) = ((x_t - m0[:, None]) @ B.T).tolist()
+    Gx, Gy = ((B[None, :, :] * x_t[:, None, :]) @ model.A).tolist()
+    # a corrected point moves by x_i A_i . d(k / Z0): at most reach * |d(k / Z0)|
+    reach = float((np.abs(m[1:]).max(axis=1) * model.spread).max())
+    half_over_f = 0.5 / f
+    kz = [0.0, 0.0, 0.0]  # k / Z0; zero: epsilon = 0, scaled orthography, at first
     it = 0
-    # the loop does only what each iteration needs; orthonormalisation, the translation
-    # and the error are made once at the end
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is returned
-        xp = x * (1 + eps) - x0
-        yp = y * (1 + eps) - y0
-        I, J = B @ xp, B @ yp
-        s1, s2 = math.sqrt(I @ I), math.sqrt(J @ J)
+        I = [I0[r] + Gx[r][0] * kz[0] + Gx[r][1] * kz[1] + Gx[r][2] * kz[2] for r in range(3)]
+        J = [J0[r] + Gy[r][0] * kz[0] + Gy[r][1] * kz[1] + Gy[r][2] * kz[2] for r in range(3)]
+        s1 = math.sqrt(I[0] * I[0] + I[1] * I[1] + I[2] * I[2])
+        s2 = math.sqrt(J[0] * J[0] + J[1] * J[1] + J[2] * J[2])
         if s1 < 1e-12 or s2 < 1e-12:
             raise PoseError("degenerate image: the points do not spread in the image")
-        k = _cross(I, J)
-        k *= 1.0 / math.sqrt(k @ k)
-        eps = (A @ k) * ((s1 + s2) / (2.0 * f))  # (M_i - M_0) . k / Z0
-        if (
-            prev_x is not None
-            and max(np.abs(xp - prev_x).max(), np.abs(yp - prev_y).max()) < tolerance_px
-        ):
+        k = _unit_cross(I, J)
+        scale = (s1 + s2) * half_over_f  # 1 / Z0
+        new = [k[0] * scale, k[1] * scale, k[2] * scale]
+        d0, d1, d2 = new[0] - kz[0], new[1] - kz[1], new[2] - kz[2]
+        # stop when the next correction would move no image point by tolerance_px
+        if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * reach < tolerance_px:
             break
-        prev_x, prev_y = xp, yp
-    R, t = _finish(I, J, s1, s2, m[0], f, M[0])
-    _check_in_front(R, t, M)
-    return PoseResult(R, t, it, reprojection_rms(R, t, M, m, f), "posit")
+        kz = new
+    R, t = _finish(I, J, s1, s2, m0, f, M[0])
+    return _checked_result(R, t, it, M, m, f, "posit")
+
+
+def _checked_result(R, t, iterations, M, m, f, method) -> PoseResult:
+    """The pose with its reprojection error, refused when it puts a point behind the camera."""
+    err = _reprojection(R, t, M, m, f)[2]
+    if err == math.inf:
+        raise PoseError(
+            "the solution puts object points behind the camera: check the "
+            "correspondences and the sign of the image coordinates"
+        )
+    return PoseResult(R, t, iterations, err, method)
 
 
 def posit_coplanar(
@@ -172,13 +221,12 @@ def posit_coplanar(
     """Coplanar POSIT: both poses a planar target allows; the better one (reprojection
     error) first, the other as `alternative`."""
     M, m, f = _inputs(object_points, image_points, focal_px)
-    rank, _ = _plane_rank(M)
-    if rank < 2:
+    model = _object_model(M)
+    if model.rank < 2:
         raise PoseError("object points are collinear: no pose")
-    if _thinness(M) >= 2.5 * THIN:
+    if model.thinness >= 2.5 * THIN:
         raise PoseError("object points are not coplanar: use posit")
-    A = M[1:] - M[0]
-    B, u = _planar_object_matrix(M)
+    A, B, u = model.A, model.B_plane, model.normal
     results = []
     for branch in (1.0, -1.0):
         eps = np.zeros(len(M) - 1)
@@ -200,10 +248,10 @@ def posit_coplanar(
                 s1, s2 = np.linalg.norm(I), np.linalg.norm(J)
                 if s1 < 1e-12 or s2 < 1e-12:
                     continue
-                R, t = _finish(I, J, s1, s2, m[0], f, M[0])
-                if not np.all(M @ R[2] + t[2] > 0):  # every point in front, not the origin
-                    continue
-                candidates.append((reprojection_rms(R, t, M, m, f), R, t))
+                R, t = _finish(I.tolist(), J.tolist(), s1, s2, m[0], f, M[0])
+                err = _reprojection(R, t, M, m, f)[2]
+                if err < math.inf:  # every point in front of the camera
+                    candidates.append((err, R, t))
             if not candidates:
                 break
             err, R, t = min(candidates, key=lambda c: c[0])
@@ -233,68 +281,52 @@ def posit_coplanar(
     return poses[0]
 
 
-def _rodrigues(r: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(r))
-    if th < 1e-12:
-        return np.eye(3)
-    k = r / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * (K @ K)
-
-
-def _log_rotation(R: np.ndarray) -> np.ndarray:
-    c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
-    th = math.acos(c)
-    if th < 1e-12:
-        return np.zeros(3)
-    if math.pi - th < 1e-6:  # near pi: from the symmetric part
-        w, v = np.linalg.eigh((R + np.eye(3)) / 2)
-        return v[:, -1] * th
-    return (
-        th
-        / (2 * math.sin(th))
-        * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    )
-
-
 def refine(
     pose: PoseResult, object_points, image_points, focal_px, iterations: int = 20
 ) -> PoseResult:
-    """Gauss-Newton (Levenberg-Marquardt damped) on the reprojection error from a pose."""
+    """Levenberg-Marquardt on the reprojection error (px) from a pose, over a rotation
+    increment (R <- exp(w) R) and the translation; stops when the error stops falling."""
     M, m, f = _inputs(object_points, image_points, focal_px)
-    R, t = pose.R.copy(), pose.t.copy()
+    R, t = pose.R, pose.t
+    Xc, d, err = _reprojection(R, t, M, m, f)
     lam = 1e-3
-    err = reprojection_rms(R, t, M, m, f)
     for _ in range(iterations):
-        Xc = M @ R.T + t
-        z = Xc[:, 2]
-        r = (f * Xc[:, :2] / z[:, None] - m).reshape(-1)
-        # Jacobian of the projection w.r.t. a small rotation w (R <- exp(w) R) and t
-        Jp = np.zeros((len(M), 2, 3))
-        Jp[:, 0, 0] = f / z
-        Jp[:, 0, 2] = -f * Xc[:, 0] / z**2
-        Jp[:, 1, 1] = f / z
-        Jp[:, 1, 2] = -f * Xc[:, 1] / z**2
-        Y = Xc - t  # R M: the rotated points, about the camera's origin
-        skew = np.zeros((len(M), 3, 3))  # d(Xc)/dw = -[R M]x for R <- exp(w) R
-        skew[:, 0, 1], skew[:, 0, 2] = Y[:, 2], -Y[:, 1]
-        skew[:, 1, 0], skew[:, 1, 2] = -Y[:, 2], Y[:, 0]
-        skew[:, 2, 0], skew[:, 2, 1] = Y[:, 1], -Y[:, 0]
-        J = np.concatenate([Jp @ skew, Jp], axis=2).reshape(-1, 6)
+        # d(u, v)/d(Xc): rows a_u = (p, 0, qx), a_v = (0, p, qy) with p = f/z, q = -f x/z^2;
+        # a point moves by dXc = w x Y (Y = R M), so d(u)/dw = Y x a_u, written out
+        # (np.cross costs more than all the rest at this size)
+        x, y, z = Xc.T
+        Y0, Y1, Y2 = (Xc - t).T
+        p = f / z
+        qx, qy = -p * x / z, -p * y / z
+        J = np.zeros((len(M), 2, 6))
+        J[:, 0, 0], J[:, 0, 1], J[:, 0, 2] = Y1 * qx, Y2 * p - Y0 * qx, -Y1 * p
+        J[:, 1, 0], J[:, 1, 1], J[:, 1, 2] = Y1 * qy - Y2 * p, -Y0 * qy, Y0 * p
+        J[:, 0, 3] = J[:, 1, 4] = p
+        J[:, 0, 5], J[:, 1, 5] = qx, qy
+        J = J.reshape(-1, 6)
         H = J.T @ J
-        g = J.T @ r
-        while True:
-            step = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
-            R2 = _rodrigues(step[:3]) @ R
+        g = J.T @ d.reshape(-1)
+        improved = False
+        while lam <= 1e8:
+            # the damped normal equations are symmetric positive definite: Cholesky, in
+            # OpenCV (np.linalg.solve's per-call overhead is ten times the solve here)
+            damped = H.copy()
+            damped.flat[::7] *= 1.0 + lam  # Marquardt: lam scales the diagonal
+            damped.flat[::7] += 1e-12
+            ok, step = cv2.solve(damped, -g[:, None], flags=cv2.DECOMP_CHOLESKY)
+            if not ok:  # not positive definite at this damping: damp more
+                lam *= 10
+                continue
+            step = step.ravel()
+            R2 = cv2.Rodrigues(step[:3])[0] @ R
             t2 = t + step[3:]
-            e2 = reprojection_rms(R2, t2, M, m, f) if np.all(M @ R2[2] + t2[2] > 0) else math.inf
+            Xc2, d2, e2 = _reprojection(R2, t2, M, m, f)
             if e2 <= err:
-                R, t, err, lam = R2, t2, e2, max(lam / 10, 1e-9)
+                improved = err - e2 > 1e-9 * err  # a real gain: worth another iteration
+                R, t, Xc, d, err, lam = R2, t2, Xc2, d2, e2, max(lam / 10, 1e-9)
                 break
             lam *= 10
-            if lam > 1e8:
-                break
-        if lam > 1e8 or np.linalg.norm(step) < 1e-12:
+        if not improved:
             break
     return PoseResult(R, t, pose.iterations, err, pose.method + "+refine", pose.alternative)
 
@@ -302,10 +334,10 @@ def refine(
 def solve_pose(object_points, image_points, focal_px, refine_pose: bool = True) -> PoseResult:
     """Automatic choice: coplanar POSIT for planar targets, POSIT otherwise; then refine."""
     M, m, f = _inputs(object_points, image_points, focal_px)
-    rank, _ = _plane_rank(M)
-    if rank < 2:
+    model = _object_model(M)
+    if model.rank < 2:
         raise PoseError("object points are collinear: no pose")
-    pose = posit_coplanar(M, m, f) if _thinness(M) < THIN else posit(M, m, f)
+    pose = posit_coplanar(M, m, f) if model.thinness < THIN else posit(M, m, f)
     if not refine_pose:
         return pose
     best = refine(pose, M, m, f)
