@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench bench-drivers bench-console eval pose lint chromium install install-test
+.PHONY: run test bench bench-drivers bench-console eval pose arm monitor lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -60,6 +60,14 @@ bench-console: $(VENV)/.installed-test chromium
 
 pose: $(VENV)/.installed-test
 	$(PY) -m tests.bench.pose_experiment
+
+# the arm monitor's figures: accuracy, drift, time per frame, envelope faults
+arm: $(VENV)/.installed-test
+	$(PY) -m tests.bench.arm_eval
+
+# the monitor room on the simulated arm (http://127.0.0.1:8082/)
+monitor: $(VENV)/.installed
+	$(PY) -m app.monitor $(ARGS)
 
 eval: $(VENV)/.installed-test .venv-peers/.installed
 	$(PY) -m tests.bench.tracker_suite

@@ -107,6 +107,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def serve_room(room, banner: str) -> None:
+    """Start a room (the pose or monitor page), print where it is, serve it until
+    Ctrl-C or SIGTERM, then stop it."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    room.start()
+    print(f"{banner} — open {room.url}", flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    room.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:

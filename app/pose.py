@@ -9,9 +9,7 @@ static/worlds/posit_lab.json, with a forward pinhole camera.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 
 DEFAULT_VEHICLE = "sim://quadrotor?scenario=posit_lab&camera=forward&realtime=1"
 
@@ -27,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from app.cli import serve_room
     from app.pose_ui import PoseRoom
     from drivers import open_vehicle
     from drivers.errors import OmniteleopError
@@ -44,16 +43,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"omniteleop pose: error: {args.vehicle} has no camera", file=sys.stderr)
             return 2
         room = PoseRoom(vehicle, camera, target, port=args.port, altitude_m=args.altitude)
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        room.start()
-        print(f"omniteleop pose room: {args.vehicle} — open {room.url}", flush=True)
-        try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
-        room.stop()
+        serve_room(room, f"omniteleop pose room: {args.vehicle}")
     except OmniteleopError as exc:
         print(f"omniteleop pose: error: {exc}", file=sys.stderr)
         return 2

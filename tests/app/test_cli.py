@@ -75,3 +75,17 @@ def test_a_bad_deadman_is_refused(args):
     r = run_app(args)
     assert r.returncode == 2
     assert "deadman" in r.stderr
+
+
+def test_the_monitor_room_refuses_a_bad_arm_file_in_one_line(tmp_path):
+    bad = tmp_path / "arm.json"
+    bad.write_text('{"name": "x", "links": [], "joints": []}')
+    for arm, match in ((str(bad), "arm model"), ("no_such_arm", "cannot read arm model")):
+        r = subprocess.run(
+            [sys.executable, "-m", "app.monitor", "--arm", arm, "--port", "0"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 2, r.stderr
+        assert match in r.stderr and len(r.stderr.strip().splitlines()) == 1
