@@ -1,6 +1,7 @@
 """python -m app.monitor: the monitor room (a fixed camera watching an arm).
 
     python -m app.monitor [--arm NAME] [--port 8082] [--seed N] [--excursions N]
+                          [--stop-vehicle URL]
 
 The watched arm is the simulated one of drivers/sim/arm.py, following a random smooth
 trajectory that leaves the safe envelope `--excursions` times in `--duration` seconds.
@@ -20,6 +21,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=300.0, help="trajectory length, s")
     ap.add_argument("--excursions", type=int, default=3, help="exits from the envelope")
     ap.add_argument("--rate", type=float, default=15.0, help="camera frames per second")
+    ap.add_argument(
+        "--stop-vehicle",
+        default=None,
+        metavar="URL",
+        help="a vehicle (drivers URL, e.g. can://socketcan/can0?profile=agilex) stopped on a fault",
+    )
     return ap
 
 
@@ -30,8 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     from drivers.errors import OmniteleopError
     from tracking.arm_model import ArmModelError, CalibrationError, load_arm_model
 
+    vehicle = None
     try:
         model = load_arm_model(args.arm)
+        if args.stop_vehicle:
+            from drivers import open_vehicle
+
+            vehicle = open_vehicle(args.stop_vehicle)
         room = MonitorRoom(
             model,
             seed=args.seed,
@@ -39,11 +51,18 @@ def main(argv: list[str] | None = None) -> int:
             excursions=args.excursions,
             port=args.port,
             rate_hz=args.rate,
+            stop_vehicle=vehicle,
         )
     except (ArmModelError, CalibrationError, OmniteleopError) as exc:
         print(f"omniteleop monitor: error: {exc}", file=sys.stderr)
+        if vehicle is not None:
+            vehicle.close()
         return 2
-    serve_room(room, f"omniteleop monitor room: {model.name}")
+    try:
+        serve_room(room, f"omniteleop monitor room: {model.name}")
+    finally:
+        if vehicle is not None:
+            vehicle.close()
     return 0
 
 

@@ -21,7 +21,7 @@ import viser
 import viser.transforms as vtf
 import viser.uplot as uplot
 
-from app.arm_monitor import Envelope, EnvelopeMonitor, MonitorState
+from app.arm_monitor import Envelope, EnvelopeMonitor, MonitorState, StopAll, VehicleStop
 from app.control import is_loopback_only
 from drivers.errors import ConfigError
 from drivers.sim.arm import arm_rig
@@ -45,6 +45,7 @@ class MonitorRoom:
         host: str = "127.0.0.1",
         port: int = 8082,
         rate_hz: float = 15.0,
+        stop_vehicle=None,
     ) -> None:
         if not is_loopback_only(host):
             raise ConfigError(f"the monitor room binds the loopback interface only, not {host}")
@@ -59,7 +60,10 @@ class MonitorRoom:
         )
         self.rig, self.arm, self.camera = rig, rig.arm, rig.camera  # calibrated at start-up
         self.tracker = ArmTracker(model, self.camera)
-        self.monitor = EnvelopeMonitor(model, self.envelope, machine=self.arm)
+        # a fault stops the arm and, when one is attached, a vehicle on its drive bus
+        self.stop_vehicle = stop_vehicle
+        machine = self.arm if stop_vehicle is None else StopAll(self.arm, VehicleStop(stop_vehicle))
+        self.monitor = EnvelopeMonitor(model, self.envelope, machine=machine)
         self.rate_hz = rate_hz
         self._lock = threading.Lock()
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(
@@ -71,6 +75,8 @@ class MonitorRoom:
         self._t0 = time.monotonic()
         self._stop = threading.Event()
         self.frames = 0
+        self.errors = 0
+        self._motion_changed = threading.Event()
         self.frames_shown = 0
         self.log: list[str] = []
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -184,8 +190,9 @@ class MonitorRoom:
         return time.monotonic() - self._t0
 
     def stop_arm(self, why: str) -> None:
-        self.arm.stop(self.now())
-        self.tracker.machine_stopped()
+        """Stop the arm now (from any thread); the tracker hears of it on its next frame."""
+        self.monitor.machine.stop(self.now())
+        self._motion_changed.set()
         self._say(f"{self.now():.1f} s: arm stopped ({why})")
 
     def acknowledge(self) -> bool:
@@ -199,11 +206,12 @@ class MonitorRoom:
 
     def go_to_recovery(self) -> np.ndarray | None:
         """Send the arm to the recovery position (a deliberate operator action)."""
-        q = self.monitor.recovery_position()
+        q = self.monitor.begin_recovery()
         if q is None:
             self._say(f"{self.now():.1f} s: no recovery position yet")
             return None
         self.arm.move_to(q, self.now())
+        self._motion_changed.set()
         self._say(
             f"{self.now():.1f} s: to the recovery position "
             + ", ".join(f"{math.degrees(a):.1f}°" for a in q)
@@ -231,20 +239,31 @@ class MonitorRoom:
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while not self._stop.is_set():
-            t = self.now()
-            img, q = self.rig.frame(t)
-            est = self.tracker.step(img, t)
-            event = self.monitor.observe(t, est)
-            if event is not None:
-                self.tracker.machine_stopped()
-                self._say(f"{t:.1f} s: FAULT: " + "; ".join(event.reasons) + " — arm stopped")
-            with self._lock:
-                self._image, self._estimate, self._truth = img, est, q
-                self._history.append((t, est.joints_rad.copy(), q.copy()))
+            try:
+                self._cycle()
+            except Exception as exc:  # noqa: BLE001 - the watcher must not die silently
+                self.arm.stop(self.now())  # a monitor that cannot see stops the machine
+                self.errors += 1
+                self._say(f"{self.now():.1f} s: FAULT: monitor error {exc!r} — arm stopped")
             self.frames += 1
             next_t += period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
             next_t = max(next_t, time.monotonic() - period)  # never run to catch up
+
+    def _cycle(self) -> None:
+        t = self.now()
+        if self._motion_changed.is_set():  # a stop or a move from the page: not predicted
+            self._motion_changed.clear()
+            self.tracker.machine_stopped()
+        img, q = self.rig.frame(t)
+        est = self.tracker.step(img, t)
+        event = self.monitor.observe(t, est)
+        if event is not None:
+            self.tracker.machine_stopped()
+            self._say(f"{t:.1f} s: FAULT: " + "; ".join(event.reasons) + " — arm stopped")
+        with self._lock:
+            self._image, self._estimate, self._truth = img, est, q
+            self._history.append((t, est.joints_rad.copy(), q.copy()))
 
     def _draw_loop(self) -> None:
         while not self._stop.wait(0.1):

@@ -59,6 +59,7 @@ class ArmModel:
     end_effector_link: int
     end_effector_m: np.ndarray = field(repr=False)  # (3,) in that link's frame
     envelope: dict = field(repr=False, default_factory=dict)  # as in the file
+    park_rad: np.ndarray = field(repr=False, default=None)  # out of the way, for calibration
     moves: np.ndarray = field(repr=False, default=None)  # (J, L): joint j moves link l
 
     def __post_init__(self) -> None:
@@ -165,6 +166,7 @@ def load_arm_model(name_or_path: str | Path = "three_joint") -> ArmModel:
             names.index(ee["link"]),
             np.asarray(ee["point_m"], dtype=np.float64),
             doc.get("envelope", {}),
+            np.radians(np.asarray(doc.get("park_deg", [0.0] * len(doc["joints"])), float)),
         )
     except (KeyError, TypeError, ValueError) as e:
         if isinstance(e, ArmModelError):
@@ -437,9 +439,10 @@ def camera_from_chessboard(
 ) -> FixedCamera:
     """The fixed camera's pose from one image of a chessboard whose inner corners
     (OpenCV's order, pattern = (columns, rows)) lie at board_points_base (N, 3) in the
-    arm's base frame: findChessboardCorners, sub-pixel corners, solvePnP (SQPnP, then
-    refined). The square diagonally before the first corner is the dark one. K:
-    intrinsics (3x3, px), no distortion. In place of the seed's Tsai step."""
+    arm's base frame, on its z = 0 plane: findChessboardCorners, sub-pixel corners,
+    IPPE inside RANSAC, then Levenberg-Marquardt on the corners that agree (at least
+    80 %). The square diagonally before the first corner is the dark one. K: intrinsics
+    (3x3, px), no distortion. In place of the seed's Tsai step."""
     found, corners = cv2.findChessboardCorners(image, pattern)
     if not found:
         raise CalibrationError(f"no {pattern[0]}x{pattern[1]} chessboard in the image")
@@ -462,12 +465,16 @@ def camera_from_chessboard(
     best = None
     for order in (grid, grid[::-1], grid[:, ::-1], grid[::-1, ::-1]):
         pts = order.reshape(-1, 2)
-        ok, rvec, tvec = cv2.solvePnP(obj, pts, K, None, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
+        # a corner the detector put on the wrong crossing (noise) must not bend the pose
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            obj, pts, K, None, reprojectionError=2.0, flags=cv2.SOLVEPNP_IPPE
+        )
+        if not ok or inl is None or len(inl) < 0.8 * len(obj):
             continue
-        rvec, tvec = cv2.solvePnPRefineLM(obj, pts, K, None, rvec, tvec)
-        proj = cv2.projectPoints(obj, rvec, tvec, K, None)[0].reshape(-1, 2)
-        rms = float(np.sqrt(((proj - pts) ** 2).sum(axis=1).mean()))
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], pts[inl], K, None, rvec, tvec)
+        proj = cv2.projectPoints(obj[inl], rvec, tvec, K, None)[0].reshape(-1, 2)
+        rms = float(np.sqrt(((proj - pts[inl]) ** 2).sum(axis=1).mean()))
         R = cv2.Rodrigues(rvec)[0]
         above = float((-R.T @ tvec.ravel())[2]) > 0  # the camera on the board's face side
         key = (rms > 2.0 or not above, not _dark_first(image, order), rms)

@@ -235,7 +235,12 @@ class ArmTracker:
                 self._gradient = Gradient(image)
             first = self._first_unsupported(est, dist)
             starts = search_joints(
-                self.model, self.camera, dist, base_rad=est.joints_rad, first_joint=first
+                self.model,
+                self.camera,
+                dist,
+                base_rad=est.joints_rad,
+                first_joint=first,
+                window_rad=REACQUIRE_WINDOW_RAD,
             )
             timings["initialise"] = (time.perf_counter() - t1) * 1e3
             again = self._best_of(image, dist, starts, timings)
@@ -293,7 +298,8 @@ class ArmTracker:
         tv = time.perf_counter()
         support = self._link_support(est, dist)
         timings["verification"] += (time.perf_counter() - tv) * 1e3
-        if support and min(support.values()) < MIN_SUPPORT:
+        values = list(support.values())
+        if values and (min(values) < MIN_SUPPORT or sum(values) / len(values) < MEAN_SUPPORT):
             return _with_status(est, "uncertain")
         return est
 
@@ -431,7 +437,13 @@ def _near(segs: Segments, lines: ModelLines, pad_px: float = 10.0) -> int:
 
 
 # ------------------------------------------------------------------ initialisation
-MIN_SUPPORT = 0.5  # share of a link's visible wireframe that must lie on image edges
+# the share of the visible wireframe that must lie on image edges (across the line):
+# every link at least MIN_SUPPORT, all of them MEAN_SUPPORT on average. On rendered
+# frames (seeds not used by the evaluation) the true pose passes 99 % of the time and a
+# pose 4-15 degrees off on one joint 6 %
+MIN_SUPPORT = 0.35
+REACQUIRE_WINDOW_RAD = math.radians(45)  # how far a lost joint is looked for, either side
+MEAN_SUPPORT = 0.5
 ON_EDGE_PX = 2.0
 MIN_EDGE_GRADIENT = 2.0  # grey levels / px at a sample that is on an edge
 ACROSS_SIN = 0.5  # the gradient within 30 degrees of the model line's normal
@@ -464,16 +476,16 @@ def _box_around(lines: ModelLines, shape, margin_px: float) -> tuple[int, int, i
 
 
 def _samples(lines: ModelLines, step_px: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
-    """Points every step_px along each model line (P, 2) and the line each is on (P,)."""
-    pts, owner = [], []
-    for i, (a, b) in enumerate(lines.endpoints_px):
-        n = max(2, int(np.linalg.norm(b - a) / step_px))
-        t = np.linspace(0, 1, n)[:, None]
-        pts.append(a + t * (b - a))
-        owner.append(np.full(n, i))
-    if not pts:
+    """Points every step_px along each model line, ends included (P, 2), and the line
+    each is on (P,)."""
+    a, b = lines.endpoints_px[:, 0], lines.endpoints_px[:, 1]
+    if len(a) == 0:
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
-    return np.concatenate(pts), np.concatenate(owner)
+    n = np.maximum(2, (np.linalg.norm(b - a, axis=1) / step_px).astype(np.int64))
+    owner = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    t = (np.arange(len(owner)) - first[owner]) / (n[owner] - 1)
+    return a[owner] + t[:, None] * (b - a)[owner], owner
 
 
 def _on_edges(dist: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -524,22 +536,27 @@ def search_joints(
     first_joint: int = 0,
     keep: int = 4,
     beam: int = 6,
+    window_rad: float | None = None,
 ) -> list[np.ndarray]:
     """Candidate joint states from the image's edges alone (the seed's future work:
     automatic initialisation): joint by joint down the chain from first_joint (the ones
     before it held at base_rad), each over its range with a beam of the best candidates
     so far, scored by how much of that link's visible wireframe lies on edges. The
-    candidates are then ranked on the whole wireframe; up to `keep`, best first."""
+    candidates are then ranked on the whole wireframe; up to `keep`, best first. With
+    window_rad, each joint is searched only that far either side of base_rad."""
     lo = np.array([j.limits_rad[0] for j in model.joints])
     hi = np.array([j.limits_rad[1] for j in model.joints])
     start = (lo + hi) / 2 if base_rad is None else np.asarray(base_rad, dtype=np.float64).copy()
     beams = [start]
     for k in range(first_joint, model.dof):
         joint = model.joints[k]
-        steps = max(8, int(math.degrees(hi[k] - lo[k]) / 6.0))
+        a0, a1 = lo[k], hi[k]
+        if window_rad is not None:
+            a0, a1 = max(a0, start[k] - window_rad), min(a1, start[k] + window_rad)
+        steps = max(8, int(math.degrees(a1 - a0) / 6.0))
         scored = []
         for q in beams:
-            for a in np.linspace(lo[k], hi[k], steps):
+            for a in np.linspace(a0, a1, steps):
                 cand = q.copy()
                 cand[k] = a
                 lines = visible_lines(model, camera, cand, links=(joint.child,))

@@ -9,6 +9,7 @@ Frames as tracking/arm_model.py: base frame z up, camera frame OpenCV's.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import cv2
@@ -111,42 +112,50 @@ def envelope_joint_limits(model: ArmModel) -> np.ndarray:
 
 
 class SimulatedArm:
-    """The watched machine: follows its trajectory until stopped; holds still after a
-    stop; moves to a commanded position (a recovery) at a bounded joint speed."""
+    """The watched machine: follows its trajectory until stopped; a stop freezes it where
+    it is, always (also during a commanded move); move_to goes to a position at a
+    bounded joint speed, then holds. Thread-safe: the page and the loop both use it."""
 
     def __init__(self, model: ArmModel, trajectory: ArmTrajectory, max_speed_rad_s: float = 0.8):
         self.model = model
         self.trajectory = trajectory
         self.max_speed_rad_s = max_speed_rad_s
         self.stopped_at_s: float | None = None
-        self._hold = None
-        self._goal = None
-        self._goal_from = None  # (t, q)
+        self._lock = threading.Lock()
+        self._hold: np.ndarray | None = None  # held still here
+        self._move: tuple[float, np.ndarray, np.ndarray] | None = None  # (t0, from, to)
 
     def joints_at(self, t_s: float) -> np.ndarray:
         """True joint angles (rad) at time t_s (non-decreasing calls)."""
-        if self._goal is not None:
-            t0, q0 = self._goal_from
-            step = self._goal - q0
-            dur = float(np.abs(step).max()) / self.max_speed_rad_s
-            x = 1.0 if dur <= 0 else min(1.0, (t_s - t0) / dur)
-            return q0 + step * (0.5 - 0.5 * math.cos(math.pi * x))
+        with self._lock:
+            return self._at(t_s)
+
+    def _at(self, t_s: float) -> np.ndarray:
+        if self._move is not None:
+            t0, q0, q1 = self._move
+            dur = float(np.abs(q1 - q0).max()) / self.max_speed_rad_s
+            x = 1.0 if dur <= 0 else min(1.0, max(0.0, (t_s - t0) / dur))
+            return q0 + (q1 - q0) * (0.5 - 0.5 * math.cos(math.pi * x))
         if self._hold is not None:
             return self._hold.copy()
         return self.trajectory.at(t_s)
 
     def stop(self, t_s: float) -> None:
-        """Stop where it is (the monitor's fault response); idempotent."""
-        if self._hold is None and self._goal is None:
-            self._hold = self.trajectory.at(t_s)
-            self.stopped_at_s = t_s
+        """Stop where it is at t_s (the monitor's fault response, the operator's STOP)."""
+        with self._lock:
+            if self._hold is not None and self._move is None:
+                return  # already still
+            self._hold = self._at(t_s)
+            self._move = None
+            if self.stopped_at_s is None or self.stopped_at_s < t_s:
+                self.stopped_at_s = t_s
 
     def move_to(self, joints_rad, t_s: float) -> None:
         """Go to joints_rad from where the arm is at t_s, then hold there."""
-        q0 = self.joints_at(t_s)
-        self._goal_from = (t_s, q0)
-        self._goal = np.asarray(joints_rad, dtype=np.float64).copy()
-        self._hold = self._goal
+        with self._lock:
+            q0 = self._at(t_s)
+            self._move = (t_s, q0, np.asarray(joints_rad, dtype=np.float64).copy())
+            self._hold = self._move[2]
 
 
 # ---------------------------------------------------------------------------- camera
@@ -308,10 +317,11 @@ def arm_rig(
     model: ArmModel, seed: int, duration_s: float, excursions: int = 0, inside=None
 ) -> ArmRig:
     """The arm on a random plan (see random_trajectory; `inside(q)` keeps the plan in
-    the envelope), its scene, and the camera calibrated from the first frame."""
+    the envelope), its scene, and the camera calibrated on a frame with the arm parked."""
     rng = np.random.default_rng(seed)
     scene = ArmScene(default_camera(), seed=seed)
     arm = SimulatedArm(model, random_trajectory(model, rng, duration_s, excursions, inside=inside))
-    first = render_arm(model, scene, arm.joints_at(0.0), rng)
+    # calibrated once at installation, with the arm parked off the board
+    first = render_arm(model, scene, model.park_rad, rng)
     camera = camera_from_chessboard(first, scene.camera.K, BOARD_INNER, board_points_base())
     return ArmRig(scene, arm, rng, camera)

@@ -160,41 +160,46 @@ def main(argv=None) -> int:
     for row in timing:
         print(row)
 
-    print("\nEnvelope monitoring (30 frames/s; the machine stops on the fault)\n")
+    print("\nEnvelope monitoring (30 frames/s; the machine stops on a fault)\n")
     print(
         "| case | runs | exits | caught within a frame | caught later | missed |"
-        " frames from the exit: min / mean / max | false alarms |"
+        " frames from the exit: min / mean / max | false alarms | stops for a lost view |"
     )
-    print("|---|---|---|---|---|---|---|---|")
-    late, exits, prompt, later, missed, false_alarms = [], 0, 0, 0, 0, 0
+    print("|---|---|---|---|---|---|---|---|---|")
+    late, exits, prompt, later, missed, false_alarms, blind = [], 0, 0, 0, 0, 0, 0
     for r in range(args.runs):
         recs, _ = run(model, 100 + r, 240, False, excursions=1, machine=True)
         first_out = next((i for i, x in enumerate(recs) if x["outside"]), None)
-        fault = next((i for i, x in enumerate(recs) if x["fault"] is not None), None)
+        events = [(i, x["fault"].kind) for i, x in enumerate(recs) if x["fault"] is not None]
+        blind += sum(1 for _, kind in events if kind == "blind")
+        envelope = [i for i, kind in events if kind == "envelope"]
         if first_out is None:
-            false_alarms += fault is not None
+            false_alarms += len(envelope)
             continue
         exits += 1
-        if fault is None:
+        early = [i for i in envelope if i < first_out - 1]  # raised while well inside
+        false_alarms += len(early)
+        caught = [i for i in envelope if i >= first_out - 1]
+        if not caught:
             missed += 1
-        elif fault < first_out - 1:  # raised while the arm was well inside
-            false_alarms += 1
-        else:
-            late.append(fault - first_out)
-            prompt += fault - first_out <= 1
-            later += fault - first_out > 1
+            continue
+        late.append(caught[0] - first_out)
+        prompt += late[-1] <= 1
+        later += late[-1] > 1
     spread = f"{min(late)} / {np.mean(late):.2f} / {max(late)}" if late else "n/a"
     print(
         f"| leaving the envelope | {args.runs} | {exits} | {prompt} | {later} | {missed} |"
-        f" {spread} | {false_alarms} |"
+        f" {spread} | {false_alarms} | {blind} |"
     )
-    fa = 0
-    frames = 0
+    fa = blind = frames = 0
     for r in range(args.runs):
         recs, _ = run(model, 200 + r, 240, False, excursions=0, machine=True)
         frames += len(recs)
-        fa += sum(1 for x in recs if x["fault"] is not None)
-    print(f"| staying inside | {args.runs} | 0 | - | - | - | - | {fa} in {frames} frames |")
+        fa += sum(1 for x in recs if x["fault"] is not None and x["fault"].kind == "envelope")
+        blind += sum(1 for x in recs if x["fault"] is not None and x["fault"].kind == "blind")
+    print(
+        f"| staying inside | {args.runs} | 0 | - | - | - | - | {fa} in {frames} frames | {blind} |"
+    )
     env = Envelope.from_model(model)
     print(
         "\nEnvelope: joints "

@@ -22,10 +22,12 @@ from tracking.arm_fit import fit_joints
 from tracking.arm_model import (
     ARM_DIR,
     ArmModelError,
+    CalibrationError,
     camera_from_chessboard,
     edge_points_m,
     end_effector_m,
     load_arm_model,
+    look_at_camera,
     project_model_points,
     visible_lines,
 )
@@ -80,7 +82,6 @@ def test_hidden_lines_are_removed():
         lines = visible_lines(MODEL, CAMERA, q)
         for k in (1, 2, 3):
             assert (lines.link == k).sum() <= 9  # a convex box never shows more than 9 edges
-        # every visible line's middle is not behind another link: depth test by ray
         assert len(lines) >= 6
     # the forearm folded straight back over the upper arm, seen from above-behind the
     # arm, hides part of the upper arm: fewer of its lines than with the forearm straight
@@ -194,17 +195,20 @@ def test_tracking_a_trajectory_and_the_automatic_start():
 
 
 def test_calibration_from_the_chessboard():
-    scene = ArmScene(CAMERA, seed=1)
-    img = render_arm(
-        MODEL,
-        scene,
-        [math.radians(-90), math.radians(60), math.radians(-60)],
-        np.random.default_rng(1),
-    )
-    cam = camera_from_chessboard(img, CAMERA.K, BOARD_INNER, board_points_base())
-    dT = cam.T_cam_base @ np.linalg.inv(CAMERA.T_cam_base)
-    angle = math.degrees(math.acos(min(1.0, (np.trace(dT[:3, :3]) - 1) / 2)))
-    assert angle < 0.3 and np.linalg.norm(dT[:3, 3]) < 0.01
+    # from several places around the table: whichever corner OpenCV starts from, the
+    # calibrated pose is the camera's
+    for eye in ([1.25, -0.95, 0.75], [0.2, -1.4, 0.9], [1.5, 0.3, 1.0], [-0.6, -1.2, 0.8]):
+        camera = look_at_camera(eye, [0.3, -0.2, 0.1], 560.0)
+        scene = ArmScene(camera, seed=1)
+        img = render_arm(MODEL, scene, MODEL.park_rad, np.random.default_rng(1))
+        cam = camera_from_chessboard(img, camera.K, BOARD_INNER, board_points_base())
+        dT = cam.T_cam_base @ np.linalg.inv(camera.T_cam_base)
+        angle = math.degrees(math.acos(min(1.0, (np.trace(dT[:3, :3]) - 1) / 2)))
+        assert angle < 0.3 and np.linalg.norm(dT[:3, 3]) < 0.01, eye
+    with pytest.raises(CalibrationError):
+        camera_from_chessboard(
+            np.full((480, 640), 90, np.uint8), CAMERA.K, BOARD_INNER, board_points_base()
+        )
 
 
 # ------------------------------------------------------------------ the envelope monitor
@@ -227,23 +231,100 @@ def test_envelope_exit_raises_a_fault_and_offers_the_right_recovery():
     good = [np.radians([10.0, 40, -60]), np.radians([20.0, 45, -62])]
     for i, q in enumerate(good):
         assert mon.observe(i * 0.1, estimate(q)) is None
-    # a wild estimate the tracker does not trust is neither a fault nor a recovery
-    assert mon.observe(0.2, estimate(np.radians([170.0, 40, -60]), "uncertain")) is None
+    # an untrusted estimate, inside, is not a recovery candidate; one outside is no fault
+    assert mon.observe(0.2, estimate(np.radians([30.0, 50, -64]), "uncertain")) is None
+    assert mon.observe(0.25, estimate(np.radians([170.0, 40, -60]), "uncertain")) is None
+    assert machine.stops == []
     waist_hi = math.degrees(env.joint_limits_rad[0, 1])
     out = np.radians([waist_hi + 3, 45, -62])
     event = mon.observe(0.3, estimate(out))
-    assert event is not None and event.stop_sent and machine.stops == [0.3]
-    assert "waist" in event.reasons[0]
-    assert mon.observe(0.4, estimate(out)) is None  # latched: one event, one stop
-    assert machine.stops == [0.3]
+    assert event is not None and event.kind == "envelope" and event.stop_sent
+    assert "waist" in event.reasons[0] and machine.stops == [0.3]
+    assert np.allclose(event.recovery_rad, good[-1])
+    # still outside: no new event, but the stop is sent again (nothing outside may move)
+    assert mon.observe(0.4, estimate(out)) is None and machine.stops == [0.3, 0.4]
     assert np.allclose(mon.recovery_position(), good[-1])
     assert not mon.acknowledge()  # still outside
-    mon.observe(0.5, estimate(good[0]))
+    # back inside (a later state): the recovery position stays the one before the fault
+    later = np.radians([0.0, 30, -50])
+    mon.observe(0.5, estimate(later))
+    assert np.allclose(mon.recovery_position(), good[-1])
+    # a second exit while the first fault is latched is a new event and a new stop
+    low = np.radians([0.0, 45, -62])
+    low[1] = env.joint_limits_rad[1, 0] - math.radians(2)
+    second = mon.observe(0.6, estimate(low))
+    assert second is not None and machine.stops[-1] == 0.6 and len(mon.faults) == 2
+    # acknowledging needs the latest estimate trusted and inside
+    mon.observe(0.7, estimate(later))
+    mon.observe(0.8, estimate(out, "uncertain"))
+    assert not mon.acknowledge()
+    mon.observe(0.9, estimate(later))
     assert mon.acknowledge() and mon.snapshot().status == "watching"
-    # the Cartesian keep-in box: the end effector below the table is outside
-    low = np.radians([0.0, -15, -10])
+    assert np.allclose(mon.recovery_position(), later)  # no fault: the latest good state
+
+
+def test_the_envelope_sees_what_the_tracker_can_report():
+    env = Envelope.from_model(MODEL)
+    low = np.radians([0.0, -15, -10])  # the end effector below the table
     assert end_effector_m(MODEL, low)[2] < env.keep_in_lo_m[2]
     assert any("keep-in" in r for r in env.violations(MODEL, low))
+    assert env.violations(MODEL, [math.nan, 0.5, -1.0])  # not a number is not inside
+    doc = json.loads((ARM_DIR / "three_joint.json").read_text())
+    del doc["envelope"]["joint_limits_deg"]  # the joints' own limits, 2 degrees in
+    no_env = Envelope.from_model(load_arm_model_from(doc))
+    hard = np.array([j.limits_rad for j in MODEL.joints])
+    assert np.all(no_env.joint_limits_rad[:, 0] > hard[:, 0])
+    assert np.all(no_env.joint_limits_rad[:, 1] < hard[:, 1])
+    doc["envelope"]["joint_limits_deg"] = [[-160, 160], [-20, 110], [-150, 0]]  # at the stops
+    with pytest.raises(ValueError, match="inside the joints"):
+        Envelope.from_model(load_arm_model_from(doc))
+
+
+def load_arm_model_from(doc):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "arm.json"
+        p.write_text(json.dumps(doc))
+        return load_arm_model(p)
+
+
+def test_losing_sight_of_the_arm_stops_it():
+    machine = Recorder()
+    mon = EnvelopeMonitor(MODEL, machine=machine, max_blind_s=1.0)
+    q = np.radians([10.0, 40, -60])
+    mon.observe(0.0, estimate(q))
+    for i in range(1, 10):  # 0.9 s without a trusted estimate: still watching
+        assert mon.observe(i * 0.1, estimate(q, "uncertain")) is None
+    assert machine.stops == []
+    event = mon.observe(1.1, estimate(q, "uncertain"))
+    assert event is not None and event.kind == "blind" and machine.stops == [1.1]
+    assert mon.observe(1.2, estimate(q, "uncertain")) is None and machine.stops[-1] == 1.2
+    assert np.allclose(event.recovery_rad, q)
+
+
+def test_a_recovery_move_may_come_back_in_but_not_go_further_out():
+    machine = Recorder()
+    mon = EnvelopeMonitor(MODEL, machine=machine)
+    hi = mon.envelope.joint_limits_rad[0, 1]
+    mon.observe(0.0, estimate([hi - 0.2, 0.7, -1.0]))
+    mon.observe(0.1, estimate([hi + 0.05, 0.7, -1.0]))
+    assert machine.stops == [0.1]
+    rec = mon.begin_recovery()
+    assert rec is not None and rec[0] == pytest.approx(hi - 0.2)
+    mon.observe(0.2, estimate([hi + 0.03, 0.7, -1.0]))  # on its way back: outside, no stop
+    assert machine.stops == [0.1]
+    mon.observe(0.3, estimate([hi + 0.05 + math.radians(2), 0.7, -1.0]))  # further out
+    assert machine.stops[-1] == 0.3
+
+
+def test_a_stop_stops_the_simulated_arm_even_during_a_move():
+    arm = SimulatedArm(MODEL, random_trajectory(MODEL, np.random.default_rng(1), 10.0))
+    arm.move_to(np.radians([100.0, 80, -30]), 0.0)
+    arm.stop(0.5)
+    held = arm.joints_at(0.5)
+    assert np.allclose(arm.joints_at(3.0), held) and arm.stopped_at_s == 0.5
 
 
 def test_a_simulated_excursion_is_caught_within_a_frame_and_the_arm_stops():
@@ -263,9 +344,14 @@ def test_a_simulated_excursion_is_caught_within_a_frame_and_the_arm_stops():
             fault = i
             break
     assert fault is not None
+    # within a frame either side: one frame early is the estimate's own error at the line
     assert first_out - 1 <= fault <= first_out + 1
     assert arm.stopped_at_s == pytest.approx(fault / 30)
     held = arm.joints_at(fault / 30 + 1.0)
     assert np.allclose(held, arm.joints_at(fault / 30 + 2.0))  # it stays stopped
     rec = mon.recovery_position()
-    assert rec is not None and not mon.envelope.violations(MODEL, rec)
+    assert rec is not None and mon.envelope.contains(MODEL, rec, math.radians(1.5), 0.015)
+    # the recovery position is where the arm really was before the exit: a trusted state
+    # from the plan's first frames up to the fault, not the stopped arm's later pose
+    plan = np.array([traj.at(i / 30) for i in range(fault)])
+    assert np.degrees(np.abs(plan - rec).max(axis=1).min()) < 2.0
