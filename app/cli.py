@@ -49,6 +49,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="control needs the session token even on 127.0.0.1 (always needed elsewhere)",
     )
+    p.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        default=None,
+        help="record the session to MCAP (opens in Foxglove)",
+    )
+    p.add_argument(
+        "--record-rate", type=float, default=5.0, help="panorama frames per second recorded"
+    )
+    p.add_argument("--record-raw", action="store_true", help="also record the raw camera frames")
     return p
 
 
@@ -82,6 +92,18 @@ def run(args: argparse.Namespace) -> int:
             control=ControlGate(args.deadman, token=ControlGate.new_token() if need else None),
         )
         ui = OperatorUI(session, host=args.host, port=args.port)
+        if args.record:
+            from app.recorder import SessionRecorder
+
+            if not args.record_rate > 0:
+                raise OmniteleopError("--record-rate must be > 0")
+            try:
+                session.recorder = SessionRecorder(
+                    args.record, ui.panorama, image_rate_hz=args.record_rate, raw=args.record_raw
+                )
+            except OSError as exc:
+                ui.stop()
+                raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
@@ -99,6 +121,13 @@ def run(args: argparse.Namespace) -> int:
         session.emergency_stop("shutdown")
         loop.join()  # the loop ends after its cycle: never close the vehicle under it
         ui.stop()
+        if session.recorder is not None:
+            session.recorder.close()
+            print(
+                f"omniteleop: recorded {session.recorder.messages} messages to {args.record}"
+                f" ({session.recorder.dropped} dropped)",
+                flush=True,
+            )
     finally:
         vehicle.close()
     if session.failure is not None:

@@ -105,6 +105,9 @@ class Session:
         self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
         # flight commands wait for the autopilot's answer (seconds): never in the loop
         self._flight = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flight")
+        # a SessionRecorder (app/recorder.py) or None: it is handed each cycle's snapshot
+        # and each intent, and queues them; it never blocks the loop
+        self.recorder = None
 
     @property
     def estopped(self) -> bool:
@@ -186,6 +189,8 @@ class Session:
         )
         with self._snap_lock:
             self._snapshot = snap
+        if self.recorder is not None:
+            self.recorder.record_cycle(snap)
         return snap
 
     def run(self, stop: threading.Event) -> None:
@@ -238,6 +243,8 @@ class Session:
 
     # --------------------------------------------------------------- intents
     def _apply(self, intent, frame: Frame) -> None:
+        if self.recorder is not None:
+            self.recorder.record_intent(frame.stamp_s, intent)
         if isinstance(intent, EStop):
             self.emergency_stop(intent.source)
         elif isinstance(intent, Resume):
