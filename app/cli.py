@@ -99,28 +99,19 @@ def run(args: argparse.Namespace) -> int:
                 raise OmniteleopError("--record-rate must be > 0")
             try:
                 session.recorder = SessionRecorder(
-                    args.record, ui.panorama, image_rate_hz=args.record_rate, raw=args.record_raw
+                    args.record,
+                    ui.panorama,
+                    image_rate_hz=args.record_rate,
+                    raw=args.record_raw,
+                    camera_model=camera.model,
                 )
             except OSError as exc:
                 ui.stop()
                 raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
-        loop.start()
-        ui.start()
-        print(f"omniteleop: {args.vehicle} — open {ui.url}", flush=True)
+        lines = [f"omniteleop: {args.vehicle} — open {ui.url}"]
         if ui.token is not None:
-            print(f"omniteleop: session token (needed to take control): {ui.token}", flush=True)
-        try:
-            while loop.is_alive() and not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
-        stop.set()
-        session.emergency_stop("shutdown")
-        loop.join()  # the loop ends after its cycle: never close the vehicle under it
-        ui.stop()
+            lines.append(f"omniteleop: session token (needed to take control): {ui.token}")
+        serve_session(session, ui, lines)
         if session.recorder is not None:
             session.recorder.close()
             print(
@@ -134,6 +125,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"omniteleop: error: control loop fault: {session.failure!r}", file=sys.stderr)
         return 1
     return 0
+
+
+def serve_session(session, ui, banner_lines: list[str]) -> None:
+    """Run a session's control loop and its page until Ctrl-C, SIGTERM or the camera's
+    end, then stop the vehicle (E-stop), join the loop and stop the page."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
+    loop.start()
+    ui.start()
+    for line in banner_lines:
+        print(line, flush=True)
+    try:
+        while loop.is_alive() and not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    stop.set()
+    session.emergency_stop("shutdown")
+    loop.join()  # the loop ends after its cycle: never close the vehicle under it
+    ui.stop()
 
 
 def serve_room(room, banner: str) -> None:
@@ -152,9 +164,13 @@ def serve_room(room, banner: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        return run(args)
+        if argv[:1] == ["replay"]:
+            from app.replay import main as replay_main
+
+            return replay_main(argv[1:])
+        return run(build_parser().parse_args(argv))
     except OmniteleopError as exc:
         print(f"omniteleop: error: {exc}", file=sys.stderr)
         return 2

@@ -115,7 +115,6 @@ TRACK_SCHEMA = _object_schema(
                 "template_width_px",
                 "template_height_px",
                 "subtended_rad",
-                "time_s",
             )
         },
     },
@@ -141,6 +140,21 @@ def _finite(v):
     return v
 
 
+def track_record(tr) -> dict:
+    """A TrackState as the /track channel holds it (the replay compares these)."""
+    return {
+        "status": tr.status,
+        "stamp_s": _finite(float(tr.stamp_s)),
+        "azimuth_rad": _finite(float(tr.azimuth_rad)),
+        "elevation_rad": _finite(float(tr.elevation_rad)),
+        "residual": _finite(float(tr.residual)),
+        "correlation": _finite(float(tr.correlation)),
+        "template_width_px": _finite(float(tr.template_size_px[0])),
+        "template_height_px": _finite(float(tr.template_size_px[1])),
+        "subtended_rad": _finite(float(tr.subtended_rad)),
+    }
+
+
 def _ns(t_s: float) -> int:
     return int(round(t_s * 1e9))
 
@@ -163,6 +177,7 @@ class SessionRecorder:
         flush_s: float = 0.5,
         queue_max: int = 512,
         jpeg_quality: int = 80,
+        camera_model=None,
     ) -> None:
         if image_rate_hz <= 0 or flush_s <= 0:
             raise ValueError("image_rate_hz and flush_s must be > 0")
@@ -190,6 +205,10 @@ class SessionRecorder:
                 schema["title"], "jsonschema", json.dumps(schema).encode()
             )
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+        if camera_model is not None:  # what a replay needs to run the tracker again
+            self._writer.add_metadata(
+                "omniteleop.camera", {"camera_json": json.dumps(camera_model.to_dict())}
+            )
         self._queue: queue.Queue = queue.Queue(maxsize=queue_max)
         self._last_image_s = -math.inf
         self._pano_buf: np.ndarray | None = None
@@ -254,11 +273,11 @@ class SessionRecorder:
         self._writer.add_message(self._channels[topic], _ns(wall_s), data, _ns(stamp_s))
         self.messages += 1
 
-    def _image(self, topic, wall_s, stamp_s, image, fmt, frame_id) -> None:
+    def _image(self, topic, wall_s, stamp_s, image, fmt, frame_id, exact: bool = False) -> None:
         if fmt == "jpeg":
             ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         else:
-            ok, buf = cv2.imencode(".png", image)
+            ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:
             raise ValueError(f"cannot encode a {image.shape} image as {fmt}")
         self._add(
@@ -270,6 +289,8 @@ class SessionRecorder:
                 "frame_id": frame_id,
                 "format": fmt,
                 "data": base64.b64encode(buf.tobytes()).decode(),
+                # the stamp as the tracker had it (publish_time is rounded to ns)
+                **({"stamp_s": stamp_s} if exact else {}),
             },
         )
 
@@ -280,8 +301,8 @@ class SessionRecorder:
             if self.panorama is not None:
                 self._pano_buf = self.panorama.render(snap.frame.image, self._pano_buf)
                 self._image("/camera/panorama", wall_s, stamp, self._pano_buf, "jpeg", "panorama")
-            if self.raw:
-                self._image("/camera/raw", wall_s, stamp, snap.frame.image, "png", "camera")
+        if self.raw:  # every frame, lossless: what a replay re-tracks
+            self._image("/camera/raw", wall_s, stamp, snap.frame.image, "png", "camera", True)
         self._add(
             "/command",
             wall_s,
@@ -316,25 +337,8 @@ class SessionRecorder:
                     "counters": dict(t.counters),
                 },
             )
-        tr = snap.track
-        if tr is not None:
-            self._add(
-                "/track",
-                wall_s,
-                stamp,
-                {
-                    "status": tr.status,
-                    "stamp_s": _finite(tr.stamp_s),
-                    "azimuth_rad": _finite(tr.azimuth_rad),
-                    "elevation_rad": _finite(tr.elevation_rad),
-                    "residual": _finite(float(tr.residual)),
-                    "correlation": _finite(float(tr.correlation)),
-                    "template_width_px": _finite(float(tr.template_size_px[0])),
-                    "template_height_px": _finite(float(tr.template_size_px[1])),
-                    "subtended_rad": _finite(float(tr.subtended_rad)),
-                    "time_s": _finite(float(tr.time_s)),
-                },
-            )
+        if snap.track is not None:
+            self._add("/track", wall_s, stamp, track_record(snap.track))
         self._add(
             "/session",
             wall_s,

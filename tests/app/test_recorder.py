@@ -22,21 +22,32 @@ from drivers import open_vehicle
 from tracking.omnicam import Panorama
 
 
-def test_a_session_is_recorded_and_reads_back(tmp_path):
+def record(path, before, after, speed_limit=None, panorama_width=None, **options):
+    """A loopback session recorded to path (raw frames, camera model): `before` cycles,
+    a designation, `after` cycles. Returns (session, panorama or None)."""
     vehicle = open_vehicle("sim://skid-steer?scenario=smooth_approach")
     session = Session(vehicle, vehicle.camera)
-    pano = Panorama(vehicle.camera.model, 512)
-    path = tmp_path / "session.mcap"
-    session.recorder = SessionRecorder(path, pano, image_rate_hz=5.0, raw=True)
+    pano = Panorama(vehicle.camera.model, panorama_width) if panorama_width else None
+    session.recorder = SessionRecorder(
+        path, pano, raw=True, camera_model=vehicle.camera.model, **options
+    )
     try:
-        session.inbox.put(SetSpeedLimit(0.3))
-        corners = np.radians([[10, 5], [-10, 5], [-10, -5], [10, -5]])
-        session.inbox.put(Designate(corners))
-        for _ in range(40):
+        for _ in range(before):
+            session.step()
+        if speed_limit is not None:
+            session.inbox.put(SetSpeedLimit(speed_limit))
+        session.inbox.put(Designate(np.radians([[10, 5], [-10, 5], [-10, -5], [10, -5]])))
+        for _ in range(after):
             session.step()
     finally:
         session.recorder.close()
         vehicle.close()
+    return session, pano
+
+
+def test_a_session_is_recorded_and_reads_back(tmp_path):
+    path = tmp_path / "session.mcap"
+    session, pano = record(path, 0, 40, speed_limit=0.3, panorama_width=512, image_rate_hz=5.0)
     by_topic: dict[str, list] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -59,7 +70,7 @@ def test_a_session_is_recorded_and_reads_back(tmp_path):
     assert abs(len(frames) - expected) <= 1.5
     img = cv2.imdecode(np.frombuffer(base64.b64decode(frames[0][1]["data"]), np.uint8), 0)
     assert img.shape == (pano.height, pano.width)
-    assert len(by_topic["/camera/raw"]) == len(frames)
+    assert len(by_topic["/camera/raw"]) == 40  # every frame, for a replay to re-track
     kinds = [d["kind"] for _, d in by_topic["/intent"]]
     assert kinds == ["SetSpeedLimit", "Designate"]
     # log time is the wall clock, publish time the frame's stamp
@@ -97,3 +108,38 @@ def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
             pass
     assert len(times) > 100, "the recording was not kept"
     assert killed_at - max(times) / 1e9 < 1.5  # at most about a second (0.5 s flushes) lost
+
+
+def test_a_replay_re_tracks_the_recorded_decisions(tmp_path):
+    from app.replay import retrack
+
+    path = tmp_path / "replayable.mcap"
+    session, _ = record(path, 5, 45, queue_max=10_000)
+    assert session.recorder.dropped == 0
+    recorded, again = retrack(path)
+    assert len(recorded) == len(again) >= 40
+    # the same frames, the same designation on the same frame: the same decisions
+    for (s0, a), (s1, b) in zip(recorded, again, strict=True):
+        assert abs(s0 - s1) < 1e-6 and a["status"] == b["status"]
+        assert a["azimuth_rad"] == b["azimuth_rad"] and a["correlation"] == b["correlation"]
+
+
+def test_replay_refuses_what_it_cannot_replay(tmp_path):
+    vehicle = open_vehicle("sim://skid-steer")
+    session = Session(vehicle, vehicle.camera)
+    path = tmp_path / "no_raw.mcap"
+    session.recorder = SessionRecorder(path, None, raw=False, camera_model=vehicle.camera.model)
+    for _ in range(3):
+        session.step()
+    session.recorder.close()
+    vehicle.close()
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    for f, match in ((path, "--record-raw"), (tmp_path / "junk.mcap", "not a readable MCAP")):
+        r = subprocess.run(
+            [sys.executable, "-m", "app", "replay", str(f), "--port", "0"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 2 and match in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
