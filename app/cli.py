@@ -6,6 +6,7 @@ import argparse
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from drivers.errors import OmniteleopError
 
@@ -108,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
             except OSError as exc:
                 ui.stop()
                 raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
+            if hasattr(vehicle, "start_tlog"):  # a MAVLink vehicle: its packets beside it
+                vehicle.start_tlog(Path(args.record).with_suffix(".tlog"))
         lines = [f"omniteleop: {args.vehicle} — open {ui.url}"]
         if ui.token is not None:
             lines.append(f"omniteleop: session token (needed to take control): {ui.token}")

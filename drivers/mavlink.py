@@ -215,8 +215,29 @@ class MavlinkQuadrotor(Vehicle):
                 self.counters["receive_errors"] += 1
                 time.sleep(0.01)
 
+    def start_tlog(self, path) -> None:
+        """Log every packet received and sent to a .tlog at path (drivers/tlog.py)."""
+        from drivers.tlog import TlogWriter
+
+        self.stop_tlog()
+        self._tlog = TlogWriter(path)
+        self.conn.mav.set_send_callback(self._log_sent)
+
+    def stop_tlog(self) -> None:
+        tlog, self._tlog = getattr(self, "_tlog", None), None
+        if tlog is not None:
+            tlog.close()
+
+    def _log_sent(self, msg) -> None:
+        tlog = getattr(self, "_tlog", None)
+        if tlog is not None:
+            tlog.write(msg.get_msgbuf())
+
     def _on_message(self, msg) -> None:
         kind = msg.get_type()
+        tlog = getattr(self, "_tlog", None)
+        if tlog is not None and kind != "BAD_DATA":
+            tlog.write(msg.get_msgbuf())
         if kind == "BAD_DATA":
             self.counters["bad_packets"] += 1
             return
@@ -562,6 +583,7 @@ class MavlinkQuadrotor(Vehicle):
                 self.counters["hold_on_close_failed"] += 1
         self._stop.set()
         self._rx.join(timeout=1.0)
+        self.stop_tlog()
         self._close_conn()
 
 
