@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import viser
+import viser.uplot as uplot
 
 from app.control import ControlGate, is_loopback_only
 from app.image_page import CAMERA_FOV_RAD, ImagePlane, hold_camera, plane_point, screen_ray
@@ -33,6 +34,7 @@ from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
 UNITS_PER_PX = 0.01  # scene units per image pixel
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
 PINGS_IN_FLIGHT = 3
+PLOT_S = 30.0  # seconds shown in the live plots
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
     "recovering": (255, 200, 0),
@@ -162,9 +164,66 @@ class OperatorUI:
                         e, FlightCommand(n, float(self.alt.value))
                     )
                 )
+        self._build_plots()
         s.scene.on_rect_select()(self._on_rect)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
+
+    def _build_plots(self) -> None:
+        """Live plots (uplot): the tracker's residual and correlation against their loss
+        thresholds, the loop's cycle time, commanded and measured speed; PLOT_S seconds."""
+        g = self.server.gui
+        p = self.session.tracker_params
+        self._plot_rows: deque = deque(maxlen=int(PLOT_S * self.rate_hz))
+        self._thresholds = (p.max_residual, p.min_correlation)
+        none = tuple(np.zeros(0) for _ in range(5))
+        with g.add_folder("Plots", expand_by_default=False):
+            self.track_plot = g.add_uplot(
+                none,
+                (
+                    uplot.Series(label="t (s)"),
+                    uplot.Series(label="residual", stroke="#d62728", width=2),
+                    uplot.Series(label="max residual", stroke="#d62728", dash=(4, 4)),
+                    uplot.Series(label="correlation", stroke="#1f77b4", width=2),
+                    uplot.Series(label="min correlation", stroke="#1f77b4", dash=(4, 4)),
+                ),
+                title="tracker",
+                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
+                aspect=2.0,
+            )
+            self.loop_plot = g.add_uplot(
+                none,
+                (
+                    uplot.Series(label="t (s)"),
+                    uplot.Series(label="cycle (ms)", stroke="#9467bd", width=2),
+                    uplot.Series(label="speed cmd (m/s)", stroke="#2ca02c", width=2),
+                    uplot.Series(label="speed (m/s)", stroke="#ff7f0e", width=2),
+                    uplot.Series(label="yaw rate cmd (rad/s)", stroke="#8c564b", width=1),
+                ),
+                title="control loop",
+                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
+                aspect=2.0,
+            )
+
+    def _draw_plots(self, snap: Snapshot) -> None:
+        tr, t = snap.track, snap.telemetry
+        nan = math.nan
+        self._plot_rows.append(
+            (
+                snap.frame.stamp_s,
+                tr.residual if tr is not None else nan,
+                tr.correlation if tr is not None else nan,
+                snap.cycle_s * 1e3,
+                snap.command.forward_m_s,
+                t.forward_m_s if t is not None else nan,
+                snap.command.yaw_rate_rad_s,
+            )
+        )
+        a = np.array(self._plot_rows, dtype=np.float64)
+        max_res, min_corr = self._thresholds
+        ones = np.ones(len(a))
+        self.track_plot.data = (a[:, 0], a[:, 1], ones * max_res, a[:, 2], ones * min_corr)
+        self.loop_plot.data = (a[:, 0], a[:, 3], a[:, 4], a[:, 5], a[:, 6])
 
     def _add_plane(self, name: str, plane: ImagePlane, jpeg_quality: int):
         blank = np.zeros((plane.height_px, plane.width_px, 3), np.uint8)
@@ -367,6 +426,7 @@ class OperatorUI:
         self.pano_handle.image = pano
         self.view_handle.image = view
         self.frames_shown += 1
+        self._draw_plots(snap)
         t = snap.telemetry
         lines = [
             f"**{snap.mode_status}** · tracker: {track.status if track else '—'}",

@@ -58,6 +58,12 @@ def test_drag_designates_and_estop_stops(console, page):
     )
     assert session.track is not None and session.track.tracking
     assert wait_for(lambda: vehicle.sim.state.forward_m_s > 0.05, 5)
+    # the live plots: the tracker's correlation beside its threshold, the speeds
+    assert wait_for(lambda: np.isfinite(ui.track_plot.data[3]).sum() > 3, 5)
+    assert np.all(ui.track_plot.data[4] == session.tracker_params.min_correlation)
+    assert wait_for(lambda: np.nanmax(ui.loop_plot.data[2]) > 0.05, 5)  # speed commanded
+    page.get_by_text("Plots", exact=True).click()
+    page.get_by_text("control loop", exact=True).wait_for(timeout=10_000)
     # E-STOP: commanded velocity zero within 0.2 s of the click
     page.get_by_role("button", name="E-STOP", exact=True).click()
     t0 = time.monotonic()
