@@ -35,6 +35,7 @@ UNITS_PER_PX = 0.01  # scene units per image pixel
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
 PINGS_IN_FLIGHT = 3
 PLOT_S = 30.0  # seconds shown in the live plots
+RAW_PX = 360  # the raw camera image's larger side on the page
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
     "recovering": (255, 200, 0),
@@ -165,6 +166,15 @@ class OperatorUI:
                     )
                 )
         self._build_plots()
+        # the raw disc image, on demand (it costs an image per draw to every page)
+        self.raw_toggle = s.gui.add_checkbox("Show the raw camera image", False)
+        self.raw_image = s.gui.add_image(
+            np.zeros((RAW_PX, RAW_PX, 3), np.uint8),
+            label="raw camera",
+            format="jpeg",
+            jpeg_quality=80,
+            visible=False,
+        )
         s.scene.on_rect_select()(self._on_rect)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
@@ -427,6 +437,12 @@ class OperatorUI:
         self.view_handle.image = view
         self.frames_shown += 1
         self._draw_plots(snap)
+        if self.raw_toggle.value:
+            img = snap.frame.image
+            scale = RAW_PX / max(img.shape[:2])
+            small = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            self.raw_image.image = cv2.cvtColor(small, cv2.COLOR_GRAY2RGB)
+        self.raw_image.visible = bool(self.raw_toggle.value)
         t = snap.telemetry
         lines = [
             f"**{snap.mode_status}** · tracker: {track.status if track else '—'}",

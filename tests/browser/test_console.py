@@ -64,6 +64,11 @@ def test_drag_designates_and_estop_stops(console, page):
     assert wait_for(lambda: np.nanmax(ui.loop_plot.data[2]) > 0.05, 5)  # speed commanded
     page.get_by_text("Plots", exact=True).click()
     page.get_by_text("control loop", exact=True).wait_for(timeout=10_000)
+    # the raw disc image on demand
+    assert not ui.raw_image.visible
+    page.get_by_text("Show the raw camera image", exact=True).click()
+    assert wait_for(lambda: ui.raw_image.visible, 5)
+    page.get_by_text("raw camera", exact=True).wait_for(timeout=10_000)
     # E-STOP: commanded velocity zero within 0.2 s of the click
     page.get_by_role("button", name="E-STOP", exact=True).click()
     t0 = time.monotonic()
