@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench bench-drivers bench-console eval pose arm monitor lint chromium install install-test
+.PHONY: run test bench bench-drivers bench-console eval pose arm monitor soak lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,6 +64,10 @@ pose: $(VENV)/.installed-test
 # the arm monitor's figures: accuracy, drift, time per frame, envelope faults
 arm: $(VENV)/.installed-test
 	$(PY) -m tests.bench.arm_eval
+
+# an hour of the console on the simulator: memory and missed cycles (2 min in make test)
+soak: $(VENV)/.installed-test
+	$(PY) -m tests.bench.soak --minutes 60
 
 # the monitor room on the simulated arm (http://127.0.0.1:8082/)
 monitor: $(VENV)/.installed

@@ -1,0 +1,114 @@
+"""python -m tests.bench.soak [--minutes 60] (make soak): the console on the simulator,
+realtime, for a long time: the control loop with its page server up and a recorder on,
+a target designated again and again, the E-stop pressed and released now and then.
+Prints memory (RSS) and cycle statistics over time; exits 1 if memory grows or cycles
+are missed (the checks tests/app/test_soak.py runs for two minutes)."""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app.intents import Cancel, Designate, Resume
+from app.recorder import SessionRecorder
+from app.session import Session
+from app.ui import OperatorUI
+from drivers import open_vehicle
+
+MAX_GROWTH_MB = 30.0  # after the warm-up
+MIN_CYCLE_SHARE = 0.95  # of the camera's frames
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
+    """Run the console for `seconds`; returns the figures (and prints a line a minute)."""
+    vehicle = open_vehicle("sim://skid-steer?scenario=street&realtime=1")
+    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.4)
+    ui = OperatorUI(session, port=0)
+    tmp = tempfile.TemporaryDirectory()
+    session.recorder = SessionRecorder(Path(tmp.name) / "soak.mcap", ui.panorama, image_rate_hz=2.0)
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
+    rate = vehicle.sim.scenario.rate_hz
+    corners = np.radians([[40, 8], [25, 8], [25, -4], [40, -4]])
+    loop.start()
+    ui.start()
+    t0 = time.monotonic()
+    base_mem = base_cycles = None
+    base_t = t0
+    samples = []
+    n = 0
+    try:
+        while time.monotonic() - t0 < seconds:
+            time.sleep(1.0)
+            n += 1
+            if n % 10 == 0:  # designate again: a new tracker, a new template
+                session.inbox.put(Cancel("soak"))
+                session.inbox.put(Designate(corners))
+            if n % 37 == 0:
+                session.emergency_stop("soak")
+                time.sleep(0.2)
+                session.inbox.put(Resume())
+            elapsed = time.monotonic() - t0
+            if base_mem is None and elapsed >= warmup_s:
+                base_mem, base_cycles, base_t = rss_mb(), session.cycles, time.monotonic()
+            snap = session.snapshot
+            if snap is not None:
+                samples.append(snap.cycle_s)
+            if n % 60 == 0:
+                report(f"{elapsed / 60:5.1f} min  rss {rss_mb():7.1f} MB  cycles {session.cycles}")
+        if session.failure is not None:
+            raise RuntimeError(f"the control loop failed: {session.failure!r}")
+        end_mem, end_cycles, end_t = rss_mb(), session.cycles, time.monotonic()
+    finally:
+        stop.set()
+        loop.join(timeout=5)
+        ui.stop()
+        session.recorder.close()
+        vehicle.close()
+        tmp.cleanup()
+    expected = (end_t - base_t) * rate
+    return {
+        "growth_mb": end_mem - base_mem,
+        "cycle_share": (end_cycles - base_cycles) / expected,
+        "cycle_p50_ms": statistics.median(samples) * 1e3,
+        "cycle_max_ms": max(samples) * 1e3,
+        "dropped_records": session.recorder.dropped,
+        "ui_errors": ui.errors,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--minutes", type=float, default=60.0)
+    args = ap.parse_args(argv)
+    r = soak(args.minutes * 60)
+    print(
+        "\n| run | memory growth after warm-up | cycles / camera frames | cycle p50 |"
+        " cycle max (sampled) | records dropped | UI errors |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    print(
+        f"| {args.minutes:.0f} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
+        f" {r['cycle_p50_ms']:.1f} ms | {r['cycle_max_ms']:.1f} ms | {r['dropped_records']} |"
+        f" {r['ui_errors']} |"
+    )
+    ok = r["growth_mb"] < MAX_GROWTH_MB and r["cycle_share"] >= MIN_CYCLE_SHARE
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
