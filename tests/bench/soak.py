@@ -67,7 +67,7 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
                 base_mem, base_cycles, base_t = rss_mb(), session.cycles, time.monotonic()
             snap = session.snapshot
             if snap is not None:
-                samples.append(snap.cycle_s)
+                samples.append(snap.glass_to_command_s)  # the cycle's work, not its wait
             if n % 60 == 0:
                 report(f"{elapsed / 60:5.1f} min  rss {rss_mb():7.1f} MB  cycles {session.cycles}")
         if session.failure is not None:
@@ -84,8 +84,8 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
     return {
         "growth_mb": end_mem - base_mem,
         "cycle_share": (end_cycles - base_cycles) / expected,
-        "cycle_p50_ms": statistics.median(samples) * 1e3,
-        "cycle_max_ms": max(samples) * 1e3,
+        "work_p50_ms": statistics.median(samples) * 1e3,
+        "work_max_ms": max(samples) * 1e3,
         "dropped_records": session.recorder.dropped,
         "ui_errors": ui.errors,
     }
@@ -97,13 +97,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     r = soak(args.minutes * 60)
     print(
-        "\n| run | memory growth after warm-up | cycles / camera frames | cycle p50 |"
-        " cycle max (sampled) | records dropped | UI errors |"
+        "\n| run | memory growth after warm-up | cycles / camera frames |"
+        " frame-to-command p50 | max (sampled once a second) | records dropped | UI errors |"
     )
     print("|---|---|---|---|---|---|---|")
     print(
         f"| {args.minutes:.0f} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
-        f" {r['cycle_p50_ms']:.1f} ms | {r['cycle_max_ms']:.1f} ms | {r['dropped_records']} |"
+        f" {r['work_p50_ms']:.1f} ms | {r['work_max_ms']:.1f} ms | {r['dropped_records']} |"
         f" {r['ui_errors']} |"
     )
     ok = r["growth_mb"] < MAX_GROWTH_MB and r["cycle_share"] >= MIN_CYCLE_SHARE
