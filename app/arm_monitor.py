@@ -16,10 +16,14 @@ from typing import Protocol
 
 import numpy as np
 
-from tracking.arm_model import ArmModel, end_effector_m, link_transforms
+from tracking.arm_model import (
+    HARD_MARGIN_RAD,
+    ArmModel,
+    end_effector_m,
+    envelope_joint_limits,
+    link_transforms,
+)
 from tracking.arm_tracker import ArmEstimate
-
-HARD_MARGIN_RAD = math.radians(1.0)
 
 
 class Machine(Protocol):
@@ -68,13 +72,7 @@ class Envelope:
     def from_model(cls, model: ArmModel) -> Envelope:
         """The envelope the model file declares (its joints' own limits, 2° in, if none)."""
         env = model.envelope
-        if "joint_limits_deg" in env:
-            lim = np.radians(np.asarray(env["joint_limits_deg"], dtype=np.float64))
-        else:
-            lim = np.array([j.limits_rad for j in model.joints]) + [
-                2 * HARD_MARGIN_RAD,
-                -2 * HARD_MARGIN_RAD,
-            ]
+        lim = envelope_joint_limits(model)
         if lim.shape != (model.dof, 2) or np.any(lim[:, 0] >= lim[:, 1]):
             raise ValueError(f"joint_limits_deg must be {model.dof} [low, high] pairs")
         # the tracker never reports a joint past its mechanical limit: an envelope limit

@@ -130,22 +130,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _wait_for_the_end(stop: threading.Event, alive) -> None:
+    """Block until Ctrl-C, SIGTERM or alive() turning false; stop is set on return."""
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while alive() and not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    stop.set()
+
+
 def serve_session(session, ui, banner_lines: list[str]) -> None:
     """Run a session's control loop and its page until Ctrl-C, SIGTERM or the camera's
     end, then stop the vehicle (E-stop), join the loop and stop the page."""
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
     loop.start()
     ui.start()
     for line in banner_lines:
         print(line, flush=True)
-    try:
-        while loop.is_alive() and not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
-    stop.set()
+    _wait_for_the_end(stop, loop.is_alive)
     session.emergency_stop("shutdown")
     loop.join()  # the loop ends after its cycle: never close the vehicle under it
     ui.stop()
@@ -154,15 +159,9 @@ def serve_session(session, ui, banner_lines: list[str]) -> None:
 def serve_room(room, banner: str) -> None:
     """Start a room (the pose or monitor page), print where it is, serve it until
     Ctrl-C or SIGTERM, then stop it."""
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     room.start()
     print(f"{banner} — open {room.url}", flush=True)
-    try:
-        while not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
+    _wait_for_the_end(threading.Event(), lambda: True)
     room.stop()
 
 

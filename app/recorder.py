@@ -30,14 +30,15 @@ from mcap.writer import CompressionType, Writer
 from app.session import Snapshot
 from tracking.omnicam import Panorama
 
+TIME_SCHEMA = {
+    "type": "object",
+    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+}
 IMAGE_SCHEMA = {
     "title": "foxglove.CompressedImage",
     "type": "object",
     "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-        },
+        "timestamp": TIME_SCHEMA,
         "frame_id": {"type": "string"},
         "data": {"type": "string", "contentEncoding": "base64"},
         "format": {"type": "string"},
@@ -47,10 +48,7 @@ LOG_SCHEMA = {
     "title": "foxglove.Log",
     "type": "object",
     "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-        },
+        "timestamp": TIME_SCHEMA,
         "level": {"type": "integer"},
         "message": {"type": "string"},
         "name": {"type": "string"},

@@ -15,6 +15,7 @@ import json
 import math
 import threading
 import time
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -113,6 +114,11 @@ class ReplayCamera(CameraSource):
     def index(self) -> int:
         return self._i
 
+    @property
+    def last_frame(self) -> Frame | None:
+        """The frame read last (what the session is working on), None before the first."""
+        return self._last
+
     def seek(self, index: int) -> None:
         with self._lock:
             self._i = max(0, min(len(self) - 1, int(index)))
@@ -165,7 +171,7 @@ class ReplayVehicle(Vehicle):
             del self.commands[:5000]
 
     def telemetry(self) -> Telemetry:
-        last = self.camera._last
+        last = self.camera.last_frame
         stamp = last.stamp_s if last is not None else 0.0
         i = bisect.bisect_right(self._stamps, stamp + 1e-9) - 1
         if i < 0:
@@ -199,14 +205,7 @@ class ReplayVehicle(Vehicle):
 def intent_from_record(d: dict):
     """The intent object a recorded /intent message describes, or None if unknown."""
     cls = getattr(intent_types, d.get("kind", ""), None)
-    if cls is None or cls not in (
-        intent_types.Designate,
-        intent_types.EStop,
-        intent_types.Resume,
-        intent_types.Cancel,
-        intent_types.SetSpeedLimit,
-        intent_types.FlightCommand,
-    ):
+    if cls not in typing.get_args(intent_types.Intent):
         return None
     fields = dict(d.get("fields", {}))
     if cls is intent_types.Designate:

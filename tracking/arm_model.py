@@ -182,6 +182,19 @@ def load_arm_model(name_or_path: str | Path = "three_joint") -> ArmModel:
     return model
 
 
+HARD_MARGIN_RAD = math.radians(1.0)  # the tracker never reports a joint past its stops
+
+
+def envelope_joint_limits(model: ArmModel) -> np.ndarray:
+    """(J, 2) rad: the safe joint ranges the model file declares (envelope ->
+    joint_limits_deg), else the joints' own limits 2° in."""
+    env = model.envelope.get("joint_limits_deg")
+    if env is None:
+        hard = np.array([j.limits_rad for j in model.joints])
+        return hard + [2 * HARD_MARGIN_RAD, -2 * HARD_MARGIN_RAD]
+    return np.radians(np.asarray(env, dtype=np.float64))
+
+
 # ------------------------------------------------------------------------ kinematics
 def _axis_rotation(axis: tuple[float, float, float], angle: float) -> np.ndarray:
     x, y, z = axis

@@ -320,6 +320,7 @@ class ArmTracker:
         timings["matching"] = timings.get("matching", 0.0) + (time.perf_counter() - tm) * 1e3
         te = time.perf_counter()
         segs = self.extractor.extract(image, roi)
+        seg_lines = segs.lines()  # once: every round fits to the same segments
         timings["extraction"] = timings.get("extraction", 0.0) + (time.perf_counter() - te) * 1e3
         prior_std = np.sqrt(np.maximum(np.diag(cov), 1e-8)) * 2.0 if use_prior else None
         q = np.asarray(pred, dtype=np.float64)
@@ -351,7 +352,7 @@ class ArmTracker:
                 q,
                 np.repeat(lines.link[ok], 2),
                 pts.reshape(-1, 3),
-                np.repeat(segs.lines()[match[ok]], 2, axis=0),
+                np.repeat(seg_lines[match[ok]], 2, axis=0),
                 pred if use_prior else None,
                 prior_std,
                 np.repeat(np.sqrt(cover), 2),
@@ -417,13 +418,7 @@ def _subset(lines: ModelLines, keep: np.ndarray) -> ModelLines:
 def _roi(lines: ModelLines, var: np.ndarray, shape) -> tuple[int, int, int, int]:
     """The region the arm can be in: the predicted wireframe's box widened by three
     sigma of its uncertainty and a margin."""
-    if len(lines) == 0:
-        return (0, 0, shape[1], shape[0])
-    p = lines.endpoints_px.reshape(-1, 2)
-    pad = 3.0 * math.sqrt(float(var[:, :2].max())) + 25.0
-    x0, y0 = p.min(axis=0) - pad
-    x1, y1 = p.max(axis=0) + pad
-    return (int(x0), int(y0), int(math.ceil(x1)), int(math.ceil(y1)))
+    return _box_around(lines, shape, 3.0 * math.sqrt(float(var[:, :2].max())) + 25.0)
 
 
 def _near(segs: Segments, lines: ModelLines, pad_px: float = 10.0) -> int:
@@ -469,6 +464,10 @@ def edge_distance(image: np.ndarray, roi: tuple[int, int, int, int] | None = Non
 
 
 def _box_around(lines: ModelLines, shape, margin_px: float) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) px: the wireframe's box widened by margin_px, inside the image
+    of shape (H, W); the whole image when there is no wireframe."""
+    if len(lines) == 0:
+        return (0, 0, shape[1], shape[0])
     p = lines.endpoints_px.reshape(-1, 2)
     x0, y0 = np.floor(p.min(axis=0) - margin_px).astype(int)
     x1, y1 = np.ceil(p.max(axis=0) + margin_px).astype(int)

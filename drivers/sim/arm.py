@@ -19,6 +19,7 @@ from tracking.arm_model import (
     ArmModel,
     FixedCamera,
     camera_from_chessboard,
+    envelope_joint_limits,
     link_transforms,
     look_at_camera,
 )
@@ -101,14 +102,6 @@ def _random_trajectory(
             amount = (limit - base) + side * math.radians(rng.uniform(5, 12))
             ex.append(Excursion(j, float(t), float(rng.uniform(1.5, 2.5)), float(amount)))
     return ArmTrajectory(centre, amp, freq, phase, tuple(ex))
-
-
-def envelope_joint_limits(model: ArmModel) -> np.ndarray:
-    """(J, 2) rad: the envelope's joint limits, else the joints' own."""
-    env = model.envelope.get("joint_limits_deg")
-    if env is None:
-        return np.array([j.limits_rad for j in model.joints])
-    return np.radians(np.asarray(env, dtype=np.float64))
 
 
 class SimulatedArm:
