@@ -35,6 +35,7 @@ UNITS_PER_PX = 0.01  # scene units per image pixel
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
 PINGS_IN_FLIGHT = 3
 PLOT_S = 30.0  # seconds shown in the live plots
+PLOT_HZ = 2.0  # how often the plots are sent to the pages
 RAW_PX = 360  # the raw camera image's larger side on the page
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
@@ -185,6 +186,7 @@ class OperatorUI:
         g = self.server.gui
         p = self.session.tracker_params
         self._plot_rows: deque = deque(maxlen=int(PLOT_S * self.rate_hz))
+        self._plot_draws = 0
         self._thresholds = (p.max_residual, p.min_correlation)
         none = tuple(np.zeros(0) for _ in range(5))
         with g.add_folder("Plots", expand_by_default=False):
@@ -229,6 +231,11 @@ class OperatorUI:
                 snap.command.yaw_rate_rad_s,
             )
         )
+        # the plots are sent at PLOT_HZ, not at every draw: each update is work for every
+        # page's JavaScript, which a software-rendering browser has little of
+        self._plot_draws += 1
+        if self._plot_draws % max(1, round(self.rate_hz / PLOT_HZ)):
+            return
         a = np.array(self._plot_rows, dtype=np.float64)
         max_res, min_corr = self._thresholds
         ones = np.ones(len(a))
