@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench bench-drivers bench-console eval pose arm monitor soak lint chromium install install-test
+.PHONY: run test bench bench-drivers bench-console eval pose arm waypoints map monitor soak lint chromium install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,6 +64,12 @@ pose: $(VENV)/.installed-test
 # the arm monitor's figures: accuracy, drift, time per frame, envelope faults
 arm: $(VENV)/.installed-test
 	$(PY) -m tests.bench.arm_eval
+
+waypoints: $(VENV)/.installed-test
+	$(PY) -m tests.bench.nav_eval waypoints
+
+map: $(VENV)/.installed-test
+	$(PY) -m tests.bench.nav_eval map
 
 # an hour of the console on the simulator: memory and missed cycles (2 min in make test)
 soak: $(VENV)/.installed-test

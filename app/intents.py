@@ -46,8 +46,59 @@ class FlightCommand:
 
 
 FLIGHT_COMMANDS = ("arm", "disarm", "takeoff", "land", "hold")
+MODES = ("servo", "waypoints", "map")
 
-Intent = Designate | EStop | Resume | Cancel | SetSpeedLimit | FlightCommand
+
+@dataclass(frozen=True)
+class SetMode:
+    """servo (drive to a designated template), waypoints (clicked ground points) or map."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class AddWaypoint:
+    """A click on the ground in direction (azimuth, elevation), rad, vehicle frame, in the
+    frame stamped frame_stamp_s (the one the operator saw)."""
+
+    azimuth_rad: float
+    elevation_rad: float
+    frame_stamp_s: float
+    source: str = "panorama"
+
+
+@dataclass(frozen=True)
+class MapClick:
+    """A click on the map at (x_m, y_m), map frame: the goal in map mode, a waypoint in
+    waypoint mode."""
+
+    x_m: float
+    y_m: float
+
+
+@dataclass(frozen=True)
+class PaintArea:
+    """Paint the map rectangle between two corners (m): "risk", "keep-out" or "clear"."""
+
+    kind: str
+    x0_m: float
+    y0_m: float
+    x1_m: float
+    y1_m: float
+
+
+Intent = (
+    Designate
+    | EStop
+    | Resume
+    | Cancel
+    | SetSpeedLimit
+    | FlightCommand
+    | SetMode
+    | AddWaypoint
+    | MapClick
+    | PaintArea
+)
 
 
 class Inbox:

@@ -13,30 +13,55 @@ import math
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from app.control import ControlGate
 from app.intents import (
     FLIGHT_COMMANDS,
+    MODES,
+    AddWaypoint,
     Cancel,
     Designate,
     EStop,
     FlightCommand,
     Inbox,
+    MapClick,
+    PaintArea,
     Resume,
+    SetMode,
     SetSpeedLimit,
 )
+from app.modes.map_nav import MapMode, MapParams
 from app.modes.servo import ServoParams, servo_command
+from app.modes.waypoints import Waypoint, WaypointMode, WaypointParams
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.camera import CameraSource, Frame
 from drivers.errors import ConfigError
+from tracking.frames import Pose
+from tracking.ground import GroundPointError
 from tracking.omnicam import ViewBank, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
 from tracking.template import TemplateTracker, TrackerParams, TrackState
 
 MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
 MAX_TRACK_AGE_S = 0.25  # a track older than this is not steered by
+POSE_HISTORY_S = 3.0  # clicks are back-projected from the pose of the frame they were made on
+
+
+@dataclass(frozen=True, eq=False)
+class NavView:
+    """The waypoint and map modes' state for drawing: all in the map frame (m)."""
+
+    waypoints: tuple[Waypoint, ...]
+    pose: Pose  # the vehicle, map frame
+    goal_xy_m: np.ndarray | None = field(repr=False)
+    path_xy_m: np.ndarray = field(repr=False)
+    occupancy: np.ndarray | None = field(repr=False)  # log-odds, (rows along y, cols along x)
+    risk: np.ndarray | None = field(repr=False)
+    keep_out: np.ndarray | None = field(repr=False)
+    grid_origin_m: tuple[float, float] = (0.0, 0.0)
+    grid_resolution_m: float = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +80,8 @@ class Snapshot:
     glass_to_command_s: float  # the frame in hand -> its command handed to the driver
     cycles: int
     notices: tuple[str, ...] = ()  # said during this cycle
+    mode: str = "servo"
+    nav: NavView | None = None
 
 
 def check_speed_limit(v: float) -> float:
@@ -74,6 +101,9 @@ class Session:
         tracker: TrackerParams | None = None,
         bank: ViewBank | None = None,
         control: ControlGate | None = None,
+        waypoints: WaypointParams | None = None,
+        map_params: MapParams | None = None,
+        camera_height_m: float = 0.6,
     ) -> None:
         self.vehicle = vehicle
         # with a gate (the console), nothing drives unless its controlling page is heard;
@@ -89,6 +119,13 @@ class Session:
         )
         self.tracker: TemplateTracker | None = None
         self.track: TrackState | None = None
+        air = vehicle.capabilities.kind == "air"
+        self.mode = "servo"
+        self.waypoint_mode = WaypointMode(
+            camera.model, self.bank, air, camera_height_m, waypoints or WaypointParams()
+        )
+        self.map_mode = MapMode(air, map_params or MapParams())
+        self._poses: list[tuple[float, Pose, Frame]] = []  # (stamp, odometry pose, frame)
         self.driving = False
         self.mode_status = "idle"
         self.last_tracked_s = -math.inf
@@ -128,9 +165,14 @@ class Session:
             self.vehicle.stop()
             raise
         t_frame = time.perf_counter()
+        telemetry = self.vehicle.telemetry()
+        self._poses.append((frame.stamp_s, telemetry.pose, frame))
+        while self._poses and self._poses[0][0] < frame.stamp_s - POSE_HISTORY_S:
+            self._poses.pop(0)
+        self.map_mode.observe(telemetry)
         for intent in self.inbox.drain():
             self._apply(intent, frame)
-        telemetry = self.vehicle.telemetry()
+        self.waypoint_mode.observe(frame, self._map_telemetry(telemetry))
         tracker = self.tracker
         if tracker is not None and self.track is not None and self.track.stamp_s < frame.stamp_s:
             self.track = tracker.update(frame.image, frame.stamp_s, telemetry.yaw_rate_rad_s)
@@ -147,6 +189,12 @@ class Session:
                 "stopped: the controlling operator's page is not heard "
                 f"(no heartbeat for {self.control.deadman_s:.1f} s)"
             )
+        elif self.driving and self.mode != "servo":
+            active = self.waypoint_mode if self.mode == "waypoints" else self.map_mode
+            out = active.command(self._map_telemetry(telemetry), self.speed_limit_m_s)
+            cmd, self.mode_status = out.command, out.status
+            if out.done:
+                self.driving = False
         elif self.driving and self.track is not None:
             if frame.stamp_s - self.track.stamp_s > MAX_TRACK_AGE_S:
                 cmd, self.mode_status = STOP, "stopped: the track is not being updated"
@@ -186,12 +234,41 @@ class Session:
             glass_to_command_s,
             self.cycles,
             self._take_notices(),
+            self.mode,
+            self._nav_view(telemetry) if self.mode != "servo" else None,
         )
         with self._snap_lock:
             self._snapshot = snap
         if self.recorder is not None:
             self.recorder.record_cycle(snap)
         return snap
+
+    def _map_telemetry(self, telemetry: Telemetry) -> Telemetry:
+        """Telemetry with the pose in the map frame (odometry corrected by scan matching):
+        waypoints and goals live there, so wheel slip does not carry them away."""
+        return replace(telemetry, pose=self.map_mode.map_pose(telemetry.pose))
+
+    def _nav_view(self, telemetry: Telemetry) -> NavView:
+        m = self.map_mode
+        g = m.grid
+        return NavView(
+            self.waypoint_mode.waypoints,
+            m.map_pose(telemetry.pose),
+            None if m.goal_xy_m is None else m.goal_xy_m.copy(),
+            m.path_xy_m.copy(),
+            None if g is None else g.logodds.copy(),
+            None if g is None else g.risk.copy(),
+            None if g is None else g.keep_out.copy(),
+            (0.0, 0.0) if g is None else g.spec.origin_m,
+            0.1 if g is None else g.spec.resolution_m,
+        )
+
+    def seen_at(self, stamp_s: float) -> tuple[Pose, Frame] | None:
+        """The odometry pose and the frame of this stamp (kept POSE_HISTORY_S), or None."""
+        for t, pose, frame in reversed(self._poses):
+            if abs(t - stamp_s) < 1e-6:
+                return pose, frame
+        return None
 
     def run(self, stop: threading.Event) -> None:
         """Run cycles until `stop` is set or the camera ends; always leaves the vehicle stopped.
@@ -257,6 +334,8 @@ class Session:
             if intent.reason:
                 self.notice(f"stopped: {intent.reason}")
             self.driving, self.tracker, self.track = False, None, None
+            self.waypoint_mode.clear()
+            self.map_mode.clear_goal()
             self.mode_status = "idle"
         elif isinstance(intent, SetSpeedLimit):
             try:
@@ -267,7 +346,25 @@ class Session:
             self.speed_limit_m_s = min(v, self.vehicle.capabilities.max_forward_m_s)
         elif isinstance(intent, FlightCommand):
             self._flight_command(intent)
+        elif isinstance(intent, SetMode):
+            self._set_mode(intent.name)
+        elif isinstance(intent, AddWaypoint):
+            self._add_waypoint(intent, frame)
+        elif isinstance(intent, MapClick):
+            self._map_click(intent)
+        elif isinstance(intent, PaintArea):
+            try:
+                n = self.map_mode.paint(
+                    intent.kind, (intent.x0_m, intent.y0_m), (intent.x1_m, intent.y1_m)
+                )
+            except ValueError as exc:
+                self.notice(f"painting ignored: {exc}")
+                return
+            self.notice(f"{intent.kind} area painted ({n} cells)")
         elif isinstance(intent, Designate):
+            if self.mode != "servo":
+                self.notice(f"designation ignored: the mode is {self.mode} (switch to servo)")
+                return
             try:
                 self._designate(intent, frame)
             except ValueError as exc:
@@ -275,6 +372,65 @@ class Session:
                     self.driving, self.tracker, self.track = False, None, None
                     self.mode_status = "idle"
                 self.notice(f"designation ignored: {exc}")
+
+    def _set_mode(self, name: str) -> None:
+        if name not in MODES:
+            self.notice(f"unknown mode {name!r} (modes: {', '.join(MODES)})")
+            return
+        if name != self.mode:
+            # a mode change ends the drive in hand: the new mode starts from a click
+            self.driving, self.tracker, self.track = False, None, None
+            self.waypoint_mode.clear()
+            self.map_mode.clear_goal()
+            self.mode = name
+            self.mode_status = "idle"
+            self.notice(f"mode: {name}")
+
+    def _start_driving(self) -> None:
+        self.driving = not self.estopped
+        self.mode_status = "driving" if self.driving else "E-STOP"
+
+    def _add_waypoint(self, intent: AddWaypoint, frame: Frame) -> None:
+        if self.mode != "waypoints":
+            self.notice("click ignored: switch to the waypoints mode to click the ground")
+            return
+        seen = self.seen_at(intent.frame_stamp_s)
+        if seen is None:
+            self.notice("waypoint ignored: the clicked frame is too old (click again)")
+            return
+        # back-projected from where the vehicle was when the clicked frame was taken; its
+        # ground tracker starts on that frame and catches up from the next one
+        pose, clicked = seen
+        try:
+            wp = self.waypoint_mode.add(
+                intent.azimuth_rad, intent.elevation_rad, self.map_mode.map_pose(pose), clicked
+            )
+        except GroundPointError as exc:
+            self.notice(f"waypoint refused: {exc}")
+            return
+        self.notice(f"waypoint {wp.number} at {wp.range_at_click_m:.1f} m")
+        self._start_driving()
+
+    def _map_click(self, intent: MapClick) -> None:
+        xy = (intent.x_m, intent.y_m)
+        if self.mode == "map":
+            try:
+                self.map_mode.set_goal(xy)
+            except ValueError as exc:
+                self.notice(f"goal refused: {exc}")
+                return
+            self.notice(f"goal set at ({xy[0]:.1f}, {xy[1]:.1f}) m")
+            self._start_driving()
+        elif self.mode == "waypoints":
+            try:
+                wp = self.waypoint_mode.add_world(xy)
+            except GroundPointError as exc:
+                self.notice(f"waypoint refused: {exc}")
+                return
+            self.notice(f"waypoint {wp.number} on the map")
+            self._start_driving()
+        else:
+            self.notice("map click ignored: switch to the map or waypoints mode")
 
     def _designate(self, intent: Designate, frame: Frame) -> None:
         corners = np.asarray(intent.corners_rad, dtype=np.float64)

@@ -25,11 +25,30 @@ import viser
 import viser.uplot as uplot
 
 from app.control import ControlGate, is_loopback_only
-from app.image_page import CAMERA_FOV_RAD, ImagePlane, hold_camera, plane_point, screen_ray
-from app.intents import Cancel, Designate, FlightCommand, Resume, SetSpeedLimit
+from app.image_page import (
+    CAMERA_FOV_RAD,
+    ImagePlane,
+    hold_camera,
+    pixel_of_click,
+    plane_point,
+    screen_ray,
+)
+from app.intents import (
+    MODES,
+    AddWaypoint,
+    Cancel,
+    Designate,
+    FlightCommand,
+    MapClick,
+    PaintArea,
+    Resume,
+    SetMode,
+    SetSpeedLimit,
+)
+from app.map_view import MAP_PX, map_pixel_to_xy, render_map
 from app.session import Session, Snapshot
 from drivers.errors import ConfigError
-from tracking.omnicam import Panorama, ViewLUT, VirtualView, ray_to_direction
+from tracking.omnicam import Panorama, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
 
 UNITS_PER_PX = 0.01  # scene units per image pixel
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
@@ -37,6 +56,14 @@ PINGS_IN_FLIGHT = 3
 PLOT_S = 30.0  # seconds shown in the live plots
 PLOT_HZ = 2.0  # how often the plots are sent to the pages
 RAW_PX = 360  # the raw camera image's larger side on the page
+MAP_EVERY = 5  # the map goes to the pages every this many draws (it changes slowly)
+HELP = {
+    "servo": "Drag a box around a target on the panorama or the view to drive to it.",
+    "waypoints": "Click the ground on the panorama or the view (or the map) to add waypoints;"
+    " the vehicle drives through them in order.",
+    "map": "Click a goal on the map; the vehicle plans around what its scanner sees."
+    " Drag on the map to paint risk or keep-out areas.",
+}
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
     "recovering": (255, 200, 0),
@@ -49,6 +76,7 @@ STATE_COLOURS = {
 class Layout:
     panorama: ImagePlane
     view: ImagePlane
+    map: ImagePlane
     total_height: float
 
     @classmethod
@@ -58,10 +86,12 @@ class Layout:
         total_h = pano_h * u + gap + view_h * u * 1.5
         top = -total_h / 2
         pano = ImagePlane("panorama", pano_w, pano_h, (0.0, top + pano_h * u / 2), u)
-        view = ImagePlane(
-            "view", view_w, view_h, (0.0, top + pano_h * u + gap + view_h * u * 0.75), u * 1.5
-        )
-        return cls(pano, view, total_h)
+        view_y = top + pano_h * u + gap + view_h * u * 0.75
+        view = ImagePlane("view", view_w, view_h, (0.0, view_y), u * 1.5)
+        # the map to the view's right, as tall as the view at most, inside the panorama's width
+        mu = min(view_h * u * 1.5, pano_w * u / 2 - view_w * u * 0.75 - 2 * gap) / MAP_PX
+        mx = view_w * u * 0.75 + gap + MAP_PX * mu / 2
+        return cls(pano, view, ImagePlane("map", MAP_PX, MAP_PX, (mx, view_y), mu), total_h)
 
     def fit_distance(self, aspect: float) -> float:
         """Camera distance that shows both images whole in a canvas of this aspect."""
@@ -132,6 +162,9 @@ class OperatorUI:
         L = self.layout
         self.pano_handle = self._add_plane("/panorama", L.panorama, 80)
         self.view_handle = self._add_plane("/view", L.view, 85)
+        self.map_handle = self._add_plane("/map", L.map, 90)
+        self._nav = None  # the NavView drawn last, for map clicks
+        self._drawn_stamp = math.nan  # the frame the operator sees, for ground clicks
         self.status = s.gui.add_markdown("starting…")
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
@@ -144,9 +177,12 @@ class OperatorUI:
             step=0.05,
             initial_value=self.session.speed_limit_m_s,
         )
-        self.help = s.gui.add_markdown(
-            "Drag a box around a target on the panorama or the view to drive to it."
+        self.mode_select = s.gui.add_dropdown("Mode", MODES, initial_value="servo")
+        self.mode_select.on_update(self._on_mode)
+        self.paint_select = s.gui.add_dropdown(
+            "Paint on the map", ("off", "risk", "keep-out", "clear"), initial_value="off"
         )
+        self.help = s.gui.add_markdown(HELP["servo"])
         # the E-stop does not queue: it latches and stops the vehicle from this thread;
         # any page may press it, watching or not
         self.estop.on_click(lambda _: self.session.emergency_stop("button"))
@@ -177,6 +213,7 @@ class OperatorUI:
             visible=False,
         )
         s.scene.on_rect_select()(self._on_rect)
+        s.scene.on_click()(self._on_click)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
 
@@ -380,9 +417,54 @@ class OperatorUI:
             pts.append(p)
         self.designate_plane_box(np.array(pts))
 
+    def _on_mode(self, event) -> None:
+        if event.client is None:
+            return
+        name = str(self.mode_select.value)
+        if self._if_controller(event, SetMode(name)):
+            self.help.content = HELP.get(name, "")
+        else:
+            self.mode_select.value = self.session.mode  # a watcher's choice is undone
+
+    def _on_click(self, event) -> None:
+        if event.client is None or not self.gate.is_controller(event.client.client_id):
+            return
+        self.click_scene(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+
+    def click_scene(self, origin: np.ndarray, direction: np.ndarray) -> str:
+        """A click's ray -> a waypoint on the ground (panorama, view) or a map click."""
+        L = self.layout
+        px = pixel_of_click(L.map, origin, direction)
+        if px is not None:
+            nav = self._nav
+            if nav is None or nav.occupancy is None:
+                return self._tell("map click ignored: choose the map or waypoints mode")
+            xy = map_pixel_to_xy(nav, (L.map.height_px, L.map.width_px), *px)
+            self.session.inbox.put(MapClick(float(xy[0]), float(xy[1])))
+            return "map"
+        if self.session.mode != "waypoints":
+            return "ignored"  # in servo mode a click is the start of nothing; drags designate
+        for plane in (L.panorama, L.view):
+            px = pixel_of_click(plane, origin, direction)
+            if px is None:
+                continue
+            p = np.array([px])
+            if plane is L.panorama:
+                az, el = self.panorama.pixel_to_direction(p)
+            else:
+                az, el = ray_to_direction(self._current_lut.view.pixel_to_ray(p))
+            self.session.inbox.put(
+                AddWaypoint(float(az[0]), float(el[0]), self._drawn_stamp, plane.name)
+            )
+            return "waypoint"
+        return "ignored"
+
     def designate_plane_box(self, pts: np.ndarray) -> str:
         """A box on the scene plane (TL, TR, BR, BL) -> a Designate intent, or a notice."""
         L = self.layout
+        px = np.array([L.map.pixel_of(x, y) for x, y in pts])
+        if all(L.map.contains(*p) for p in px):
+            return self._paint(px)
         for plane in (L.panorama, L.view):
             px = np.array([plane.pixel_of(x, y) for x, y in pts])
             inside = [plane.contains(*p) for p in px]
@@ -399,6 +481,17 @@ class OperatorUI:
             az, el = ray_to_direction(self._current_lut.view.pixel_to_ray(px))
         self.session.inbox.put(Designate(np.stack([az, el], axis=-1), plane.name))
         return "designated"
+
+    def _paint(self, px: np.ndarray) -> str:
+        kind = str(self.paint_select.value)
+        nav = self._nav
+        if kind == "off" or nav is None or nav.occupancy is None:
+            return self._tell("drag on the map ignored: choose what to paint first")
+        shape = (self.layout.map.height_px, self.layout.map.width_px)
+        a = map_pixel_to_xy(nav, shape, *px.min(axis=0))
+        b = map_pixel_to_xy(nav, shape, *px.max(axis=0))
+        self.session.inbox.put(PaintArea(kind, float(a[0]), float(a[1]), float(b[0]), float(b[1])))
+        return "painted"
 
     def _tell(self, text: str) -> str:
         for client in self.server.get_clients().values():
@@ -440,6 +533,31 @@ class OperatorUI:
             x0, y0, x1, y1 = (int(round(v)) for v in track.search_box_view_px)
             cv2.rectangle(view, (x0, y0), (x1, y1), (80, 160, 255), 1)  # search region
             cv2.polylines(view, [np.round(track.corners_view_px).astype(np.int32)], True, colour, 1)
+        nav = snap.nav
+        if nav is not None:
+            wm = self.session.waypoint_mode
+            for w in nav.waypoints:
+                az, el = wm.direction_of(w, nav.pose)
+                if el < -math.radians(1):  # below the horizon: where the ground point is seen
+                    c = self.panorama.direction_to_pixel(az, el).reshape(2)
+                    cv2.circle(pano, (int(c[0]), int(c[1])), 5, (30, 90, 255), 2)
+                    cv2.putText(
+                        pano,
+                        str(w.number),
+                        (int(c[0]) + 6, int(c[1]) - 4),
+                        cv2.FONT_HERSHEY_SIMPLEX,
+                        0.4,
+                        (30, 90, 255),
+                        1,
+                    )
+                    v = self._current_lut.view
+                    q = v.ray_to_pixel(direction_to_ray(az, el))
+                    if np.all(np.isfinite(q)) and v.contains(q):
+                        cv2.circle(view, (int(q[0]), int(q[1])), 5, (30, 90, 255), 2)
+            self._nav = nav
+            if nav.occupancy is not None and self.frames_shown % MAP_EVERY == 0:
+                self.map_handle.image = render_map(nav, MAP_PX)
+        self._drawn_stamp = snap.frame.stamp_s
         self.pano_handle.image = pano
         self.view_handle.image = view
         self.frames_shown += 1
@@ -452,7 +570,8 @@ class OperatorUI:
         self.raw_image.visible = bool(self.raw_toggle.value)
         t = snap.telemetry
         lines = [
-            f"**{snap.mode_status}** · tracker: {track.status if track else '—'}",
+            f"**{snap.mode_status}** · mode {snap.mode} · tracker:"
+            f" {track.status if track else '—'}",
             f"speed {t.forward_m_s if t else 0:.2f} m/s (cmd {snap.command.forward_m_s:.2f},"
             f" limit {snap.speed_limit_m_s:.2f}) · yaw rate cmd"
             f" {snap.command.yaw_rate_rad_s:.2f} rad/s",

@@ -14,6 +14,8 @@ import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from tracking.frames import Pose
 
 
@@ -65,6 +67,21 @@ class Capabilities:
         )
 
 
+@dataclass(frozen=True, eq=False)
+class RangeScan:
+    """One sweep of a planar range sensor, in the vehicle frame of the spec.
+
+    angles_rad: beam directions from +x toward +y (left positive); ranges_m: distance to
+    the first return, inf where there was none within max_range_m. stamp_s on the
+    driver's clock. A real scanner (a LaserScan, MAVLink OBSTACLE_DISTANCE) maps to this.
+    """
+
+    stamp_s: float
+    angles_rad: np.ndarray = field(repr=False)
+    ranges_m: np.ndarray = field(repr=False)
+    max_range_m: float
+
+
 @dataclass(frozen=True)
 class Telemetry:
     """The latest state a vehicle reports, in the vehicle and world frames of the spec.
@@ -90,6 +107,7 @@ class Telemetry:
     faults: tuple[str, ...] = field(default_factory=tuple)
     counters: Mapping[str, int] = field(default_factory=dict)
     range_ahead_m: float | None = None
+    scan: RangeScan | None = None  # the latest planar range sweep, when the vehicle has one
 
 
 _OPEN: weakref.WeakSet[Vehicle] = weakref.WeakSet()

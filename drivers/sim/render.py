@@ -101,8 +101,12 @@ class RayCaster:
         dsub, isub = depth[y0:y1, x0:x1], img[y0:y1, x0:x1]
         below_u8 = below.view(np.uint8)
         cv2.copyTo(t, below_u8, dsub)
-        # level of detail: footprint of one pixel in texels, one level per octave
-        foot = t * np.float32(self.pixel_angle * ppm)
+        # level of detail: footprint of one pixel in texels, one level per octave. On the
+        # ground a pixel's footprint is stretched along the range by 1 / sin(depression):
+        # taking the geometric mean of the two sides keeps the far ground from aliasing
+        # (it shimmered from frame to frame) without blurring it across
+        stretch = np.sqrt(np.float32(1.0) / np.maximum(-rz, np.float32(1.0 / 64)))
+        foot = t * np.float32(self.pixel_angle * ppm) * stretch
         level = np.zeros(t.shape, np.uint8)
         for k in range(1, top + 1):
             level += (foot >= np.float32(2.0**k)).view(np.uint8)

@@ -11,8 +11,10 @@ import threading
 
 import numpy as np
 
-from drivers.base import STOP, VelocityCommand
+from drivers.base import STOP, RangeScan, VelocityCommand
+from drivers.odometry import Odometry2D
 from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
+from drivers.sim.range_sensor import PlanarScanner
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import Scenario
 from tracking.frames import Pose
@@ -29,6 +31,8 @@ class Simulation:
         command_timeout_s: float = 0.5,
         seed: int = 0,
         body=None,
+        slip: float = 0.0,
+        footprint_radius_m: float = 0.35,
     ) -> None:
         self.scenario = scenario
         self.world = scenario.world
@@ -51,6 +55,21 @@ class Simulation:
         self.commands_received = 0
         self.last_command = STOP
         self.timeouts = 0
+        # dead reckoning with wheel slip: a scale and a turn-rate error drawn per run, and
+        # noise per step; slip = 0 reports the true pose
+        self.slip = float(slip)
+        slip_rng = np.random.default_rng(seed + 7919)
+        self._slip_rng = slip_rng
+        self._slip_bias = (slip_rng.normal(0, slip), slip_rng.normal(0, 2 * slip))
+        self.odometry = Odometry2D(self.state.x_m, self.state.y_m, self.state.yaw_rad)
+        # ground bodies stop at walls (they do not drive through them); each new contact
+        # is counted: the evaluation's collisions
+        self.footprint_radius_m = footprint_radius_m
+        self.collisions = 0
+        self._in_contact = False
+        self.scanner = PlanarScanner(seed=seed + 1)
+        self._scan: RangeScan | None = None
+        self._scan_frame = -1
 
     # vehicle side -------------------------------------------------------------
     def set_command(self, cmd: VelocityCommand) -> None:
@@ -74,9 +93,60 @@ class Simulation:
     def step(self) -> None:
         cmd = self.active_command()
         with self._lock:
-            self.state = self.body.step(self.state, cmd, self.dt_s)
+            old = self.state
+            new = self.body.step(old, cmd, self.dt_s)
+            if self.body.kind == "skid-steer":
+                new = self._against_walls(old, new)
+            self.state = new
+            self._dead_reckon(old, new)
             self.t_s += self.dt_s
             self.frame_index += 1
+
+    def _against_walls(self, old, new):
+        xy = np.array([new.x_m, new.y_m])
+        clear = self.world.clearance(xy, self.t_s)
+        touching = clear < self.footprint_radius_m
+        if touching and not self._in_contact:
+            self.collisions += 1
+        self._in_contact = touching
+        if touching and clear < self.world.clearance(np.array([old.x_m, old.y_m]), self.t_s):
+            # the wall holds the body where it was; it may still turn or back away
+            return type(new)(old.x_m, old.y_m, new.yaw_rad, 0.0, new.yaw_rate_rad_s)
+        return new
+
+    def _dead_reckon(self, old, new) -> None:
+        if not self.slip:
+            return
+        ds = math.hypot(new.x_m - old.x_m, new.y_m - old.y_m)
+        if (new.x_m - old.x_m) * math.cos(old.yaw_rad) + (new.y_m - old.y_m) * math.sin(
+            old.yaw_rad
+        ) < 0:
+            ds = -ds
+        dyaw = math.atan2(math.sin(new.yaw_rad - old.yaw_rad), math.cos(new.yaw_rad - old.yaw_rad))
+        r = self._slip_rng
+        ds_m = ds * (1 + self._slip_bias[0]) + r.normal(0, self.slip * abs(ds) + 1e-12)
+        dyaw_m = dyaw * (1 + self._slip_bias[1]) + r.normal(
+            0, self.slip * (abs(dyaw) + 0.2 * abs(ds)) + 1e-12
+        )
+        self.odometry = self.odometry.moved(ds_m, dyaw_m)
+
+    def odometry_pose(self) -> Pose:
+        """What the vehicle believes: dead reckoning in x, y, yaw (the true pose when
+        there is no slip); height, roll and pitch from its IMU, taken as true."""
+        true = self.pose()
+        if not self.slip:
+            return true
+        o = self.odometry
+        return Pose(o.x_m, o.y_m, true.z_m, true.roll_rad, true.pitch_rad, o.yaw_rad)
+
+    def scan(self) -> RangeScan:
+        """The range sweep of the current frame (taken once per frame)."""
+        if self._scan_frame != self.frame_index:
+            pose = self.pose()
+            ground = float(self.world.ground_height(np.array([pose.x_m, pose.y_m])))
+            self._scan = self.scanner.scan(self.world, pose, ground, self.t_s)
+            self._scan_frame = self.frame_index
+        return self._scan
 
     def pose(self) -> Pose:
         """True pose of the vehicle frame (camera viewpoint) in the world."""

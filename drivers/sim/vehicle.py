@@ -12,7 +12,7 @@ from drivers.errors import CommandRejectedError, ConfigError, VehicleNotAvailabl
 from drivers.sim import quadrotor as quad
 from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
 from drivers.sim.quadrotor import QuadrotorBody, QuadrotorParams
-from drivers.sim.scenario import load_scenario
+from drivers.sim.scenario import Scenario, load_scenario
 from drivers.sim.simulation import Simulation
 from tracking.frames import Pose
 from tracking.omnicam import PinholeCamera
@@ -58,15 +58,16 @@ class SimVehicle(Vehicle):
 
     def __init__(
         self,
-        scenario: str = "street",
+        scenario: str | Scenario = "street",
         realtime: bool = False,
         command_timeout_s: float = 0.5,
         seed: int = 0,
         body: str = "skid-steer",
         camera: str = "omni",
+        slip: float = 0.0,
     ) -> None:
         super().__init__()
-        sc = load_scenario(scenario)
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if camera == "forward":  # a forward pinhole at the body origin
             sc = replace(sc, camera=FORWARD_PINHOLE, camera_mount=Pose())
         elif camera != "omni":
@@ -75,7 +76,9 @@ class SimVehicle(Vehicle):
             model = QuadrotorBody(QuadrotorParams())
         else:
             model = SkidSteerBody(SkidSteerParams(camera_height_m=sc.camera_height_m))
-        self.sim = Simulation(sc, command_timeout_s=command_timeout_s, seed=seed, body=model)
+        self.sim = Simulation(
+            sc, command_timeout_s=command_timeout_s, seed=seed, body=model, slip=slip
+        )
         self.capabilities = model.capabilities(command_timeout_s)
         self.camera = SimCamera(self.sim, realtime)
         self.kind = f"sim://{body}"
@@ -97,7 +100,7 @@ class SimVehicle(Vehicle):
             faults = ("on the ground: only an armed climb is taken",)
         return Telemetry(
             stamp_s=s.t_s,
-            pose=s.pose(),
+            pose=s.odometry_pose(),
             forward_m_s=st.forward_m_s,
             yaw_rate_rad_s=st.yaw_rate_rad_s,
             lateral_m_s=getattr(st, "lateral_m_s", 0.0),
@@ -107,7 +110,12 @@ class SimVehicle(Vehicle):
             armed=getattr(st, "armed", True),
             mode=getattr(st, "phase", "sim"),
             faults=faults,
-            counters={"stale_stops": s.timeouts, "refused_setpoints": self._refused},
+            counters={
+                "stale_stops": s.timeouts,
+                "refused_setpoints": self._refused,
+                "collisions": s.collisions,
+            },
+            scan=s.scan(),
         )
 
     # flight commands (quadrotor only; the skid-steer refuses them through the base)
@@ -143,6 +151,7 @@ def open_sim(
     command_timeout_s: float | str = 0.5,
     seed: int | str = 0,
     camera: str = "omni",
+    slip: float | str = 0.0,
 ) -> SimVehicle:
     if kind not in SIM_BODIES:
         raise VehicleNotAvailableError(
@@ -154,8 +163,11 @@ def open_sim(
     try:
         timeout = float(command_timeout_s)
         seed_i = int(seed)
+        slip_f = float(slip)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"sim://{kind}: bad option: {exc}") from exc
     if not math.isfinite(timeout) or not 0 < timeout <= 5.0:
         raise ConfigError(f"sim://{kind}: command_timeout_s must be in (0, 5] s, got {timeout}")
-    return SimVehicle(scenario, rt, timeout, seed_i, body=kind, camera=str(camera))
+    if not math.isfinite(slip_f) or not 0 <= slip_f <= 0.5:
+        raise ConfigError(f"sim://{kind}: slip must be in [0, 0.5], got {slip_f}")
+    return SimVehicle(scenario, rt, timeout, seed_i, body=kind, camera=str(camera), slip=slip_f)

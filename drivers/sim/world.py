@@ -7,6 +7,7 @@ with the file and the field named.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -68,8 +69,8 @@ class Surface:
     brightness: float = 1.0
     group: str = ""  # surfaces of one group move together (a box and its posters)
 
-    @property
-    def normal(self) -> np.ndarray:
+    @functools.cached_property
+    def normal(self) -> np.ndarray:  # asked for per ray batch: computed once
         return np.cross(self.u_axis, self.v_axis)
 
     @property
@@ -220,6 +221,28 @@ class World:
             h = h + f.height(xy)
         return h
 
+    def wall_segments(self, t_s: float) -> np.ndarray:
+        """(M, 2, 2): the ground footprints of the vertical surfaces a vehicle can hit
+        (walls standing on the ground; posters and roofs are not)."""
+        if not self.moving:
+            return self._static_walls
+        return _walls(self.surfaces_at(t_s))
+
+    @functools.cached_property
+    def _static_walls(self) -> np.ndarray:
+        return _walls(self.surfaces)
+
+    def clearance(self, xy_m: np.ndarray, t_s: float) -> float:
+        """Distance (m) from a ground point to the nearest wall footprint."""
+        segs = self.wall_segments(t_s)
+        if len(segs) == 0:
+            return math.inf
+        a, b = segs[:, 0], segs[:, 1]
+        ab = b - a
+        t = np.clip(((xy_m - a) * ab).sum(1) / np.maximum((ab**2).sum(1), 1e-12), 0.0, 1.0)
+        d = xy_m - (a + t[:, None] * ab)
+        return float(np.sqrt((d**2).sum(1)).min())
+
     def first_hit(self, origin_m: np.ndarray, ray: np.ndarray, t_s: float) -> tuple[float, str]:
         """Distance and name of the first surface a unit ray hits ("ground", "sky")."""
         best, name = math.inf, "sky"
@@ -232,6 +255,15 @@ class World:
             if tg < best:
                 best, name = float(tg), "ground"
         return best, name
+
+
+def _walls(surfaces) -> np.ndarray:
+    segs = [
+        (s.origin_m[:2], s.origin_m[:2] + s.width_m * s.u_axis[:2])
+        for s in surfaces
+        if abs(s.normal[2]) < 0.5 and s.origin_m[2] < 0.3 and s.height_m >= 0.05
+    ]
+    return np.array(segs, dtype=np.float64).reshape(-1, 2, 2)
 
 
 # --------------------------------------------------------------------------- loading
