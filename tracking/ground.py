@@ -99,21 +99,22 @@ def ground_direction(pose: Pose, xy_m: np.ndarray, ground_z_m: float) -> tuple[f
 CHI2_2DOF_99 = 9.21
 
 
-def fuse_ground_points(
+def refine_ground_point(
     mean_m: np.ndarray, cov_m2: np.ndarray, meas_m: np.ndarray, meas_cov_m2: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """Information-weighted fusion of two estimates of one ground point (world xy, m).
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """A new measurement of a ground point (world xy, m) against its estimate.
 
-    Returns (mean, covariance, squared Mahalanobis distance of the measurement), or None
-    when the measurement is not the same point (beyond the 99 % gate of chi^2 with 2
-    degrees of freedom): a tracker that slid onto something else must not move a waypoint.
+    Returns the new (mean, covariance), or None when the measurement is not the same
+    point (beyond the 99 % gate of chi^2 with 2 degrees of freedom: a tracker that slid
+    onto something else must not move a waypoint). Successive measurements by one
+    tracker share its errors, so they are not averaged as if independent (that makes the
+    estimate overconfident in a bias): the more precise of the two is kept, which is the
+    newer one as the vehicle closes in, since precision grows as range^-2.
     """
     innovation = meas_m - mean_m
-    s = cov_m2 + meas_cov_m2
-    d2 = float(innovation @ np.linalg.solve(s, innovation))
+    d2 = float(innovation @ np.linalg.solve(cov_m2 + meas_cov_m2, innovation))
     if d2 > CHI2_2DOF_99:
         return None
-    gain = cov_m2 @ np.linalg.inv(s)
-    mean = mean_m + gain @ innovation
-    cov = (np.eye(2) - gain) @ cov_m2
-    return mean, 0.5 * (cov + cov.T), d2
+    if np.trace(meas_cov_m2) < np.trace(cov_m2):
+        return meas_m.copy(), meas_cov_m2.copy()
+    return mean_m, cov_m2

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.modes.waypoints import ModeOutput
-from app.nav.follow import FollowParams, hover_follow, pure_pursuit
+from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from app.nav.grid import BLOCKED, GridSpec, Inflation, OccupancyGrid, cost_map, scan_in_world
 from app.nav.planner import DStarLite
 from app.nav.scan_match import MatchParams, compose, inverse, likelihood_field, match_scan
@@ -36,7 +36,7 @@ class MapParams:
     follow: FollowParams = FollowParams(arrive_m=0.1, lookahead_m=0.4)
     scan_match: bool = True
     match: MatchParams = MatchParams()
-    match_every: int = 2  # scans between matches
+    match_every: int = 1  # scans between matches
     min_scans_to_match: int = 5
     escape_m: float = 1.0  # a start inside the inflated zone plans from a free cell this near
 
@@ -183,7 +183,14 @@ class MapMode:
             out = pure_pursuit(level, path, speed_limit_m_s, f)
         if out.done:
             return ModeOutput(out.command if self.air else STOP, "arrived", True)
-        return ModeOutput(out.command, f"to the goal: {out.remaining_m:.1f} m", False)
+        status = f"to the goal: {out.remaining_m:.1f} m"
+        cmd = out.command
+        if not self.air:  # the last line of defence: what the map does not have yet
+            g = self.params.inflation
+            cmd, ahead = guard_command(cmd, telemetry.scan, g.radius_m - 0.1, 0.15)
+            if cmd is not out.command:
+                status = f"waiting: obstacle {ahead:.2f} m ahead"
+        return ModeOutput(cmd, status, False)
 
     def _free_start(self, cost: np.ndarray, cell) -> tuple[int, int] | None:
         spec = self.grid.spec

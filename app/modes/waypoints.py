@@ -6,10 +6,11 @@ A waypoint is kept in the odometry frame with a covariance. A far click is poorl
 along its range (the error grows as range^2 / camera height), so each click also starts
 a small template tracker on the ground at the clicked pixel (the servo tracker, reused);
 every frame it still tracks, the point is back-projected again from the vehicle's new
-pose and fused by information, gated at chi^2's 99 %. The closer the vehicle, the
-better the measurement, so the vehicle stops where the operator pointed, not where a
-pixel's worth of far ground put the first estimate. Odometry drift is carried as growth
-of the covariance, so fresh close measurements win over the stale far click.
+pose, gated at chi^2's 99 % (tracking/ground.py refine_ground_point). The closer the
+vehicle, the better the measurement, so the vehicle should stop where the operator
+pointed even when the ground under the click was not level or the wheels slipped.
+Odometry drift is carried as growth of the covariance, so a fresh close measurement
+wins over the stale far click. (Measured in `make waypoints`: see the README.)
 """
 
 from __future__ import annotations
@@ -19,16 +20,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from app.nav.follow import FollowParams, hover_follow, pure_pursuit
+from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from drivers.base import STOP, Telemetry
 from drivers.camera import Frame
 from tracking.frames import Pose
 from tracking.ground import (
     GroundPointError,
-    fuse_ground_points,
     ground_direction,
     ground_point,
     ground_z_under,
+    refine_ground_point,
 )
 from tracking.omnicam import Camera, ViewBank, ViewLUT, VirtualView
 from tracking.template import TemplateTracker, TrackerParams
@@ -55,6 +56,8 @@ class WaypointParams:
     box_px: int = 31  # the ground template's side in the view, at most
     max_trackers: int = 6
     lost_after_s: float = 1.0  # a ground tracker not tracking this long is dropped
+    footprint_m: float = 0.35  # the ground vehicle's half width and nose, from its centre
+    stop_m: float = 0.25  # a scan return this close before the nose stops the drive
     follow: FollowParams = FollowParams()
 
 
@@ -225,8 +228,8 @@ class WaypointMode:
                 )
             except GroundPointError:
                 continue
-            fused = fuse_ground_points(w.xy_m, w.cov_m2, gp.xy_m, gp.cov_m2)
-            if fused is not None:
+            fused = refine_ground_point(w.xy_m, w.cov_m2, gp.xy_m, gp.cov_m2)
+            if fused is not None and fused[0] is not w.xy_m:  # the measurement was kept
                 self._points[i] = replace(
                     w, xy_m=fused[0], cov_m2=fused[1], refinements=w.refinements + 1, driven_m=0.0
                 )
@@ -249,9 +252,13 @@ class WaypointMode:
             if not out.done:
                 n = len(self._points)
                 status = f"to waypoint {self._points[0].number}: {out.remaining_m:.1f} m"
-                return ModeOutput(
-                    out.command, status + (f", {n - 1} after" if n > 1 else ""), False
-                )
+                cmd = out.command
+                if not self.air:
+                    p = self.params
+                    cmd, ahead = guard_command(cmd, telemetry.scan, p.footprint_m, p.stop_m)
+                    if cmd is not out.command:
+                        status = f"stopped: obstacle {ahead:.2f} m ahead"
+                return ModeOutput(cmd, status + (f", {n - 1} after" if n > 1 else ""), False)
             w = self._points.pop(0)
             self._refiners.pop(w.number, None)
             reached.append(w.number)

@@ -135,3 +135,30 @@ def _to_body(pose: Pose, xy: np.ndarray) -> tuple[float, float]:
     dx, dy = float(xy[0]) - pose.x_m, float(xy[1]) - pose.y_m
     c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
     return c * dx + s * dy, -s * dx + c * dy
+
+
+def nearest_ahead_m(scan, half_width_m: float, look_m: float) -> float:
+    """Distance (m) to the nearest scan return in the corridor the vehicle drives into:
+    ahead of it, within half_width_m of its centre line, up to look_m; inf if none.
+    scan: a drivers.base.RangeScan (vehicle frame)."""
+    if scan is None:
+        return math.inf
+    r = np.asarray(scan.ranges_m)
+    a = np.asarray(scan.angles_rad)
+    ok = np.isfinite(r)
+    x, y = r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])
+    inside = (x > 0) & (x < look_m) & (np.abs(y) < half_width_m)
+    return float(x[inside].min()) if np.any(inside) else math.inf
+
+
+def guard_command(cmd: VelocityCommand, scan, footprint_m: float, stop_m: float):
+    """The command, or a stop when driving forward would bring a scan return within
+    stop_m of the footprint's front (a wall the plan did not know, or a waypoint whose
+    straight way is blocked). The turn is kept: turning on the spot may clear the way.
+    Returns (command, distance to the nearest return ahead)."""
+    if cmd.forward_m_s <= 0:
+        return cmd, math.inf
+    d = nearest_ahead_m(scan, footprint_m, footprint_m + stop_m + 1.0)
+    if d < footprint_m + stop_m:
+        return VelocityCommand(yaw_rate_rad_s=cmd.yaw_rate_rad_s), d
+    return cmd, d

@@ -20,13 +20,16 @@ from app.nav.grid import GridSpec
 
 @dataclass(frozen=True)
 class MatchParams:
-    window_m: float = 0.2
-    window_rad: float = math.radians(3.0)
-    step_m: float = 0.04
-    step_rad: float = math.radians(0.5)
+    window_m: float = 0.15
+    window_rad: float = math.radians(2.0)
+    step_m: float = 0.05
+    step_rad: float = math.radians(1.0)
     sigma_m: float = 0.1  # the likelihood field's width
     min_points: int = 20
-    min_gain: float = 0.02  # mean likelihood the best must gain over the guess to move it
+    min_score: float = 0.4  # the best pose's mean likelihood: below it, the scan is not
+    # explained by the map (new ground, moving things) and the guess is kept
+    min_gain: float = 0.005  # what the best must gain over the guess to move it
+    prior_weight: float = 0.05  # the pull toward the guess, at the window's edge
 
 
 def likelihood_field(occupied: np.ndarray, resolution_m: float, sigma_m: float) -> np.ndarray:
@@ -55,16 +58,26 @@ def inverse(a: tuple[float, float, float]):
 def _score(
     field: np.ndarray, spec: GridSpec, pts_body: np.ndarray, poses: np.ndarray
 ) -> np.ndarray:
-    """Mean likelihood of the body-frame points under each pose (K, 3)."""
+    """Mean likelihood of the body-frame points under each pose (K, 3), the field
+    interpolated bilinearly between cell centres (a cell is 0.1 m; corrections are finer)."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     x = poses[:, None, 0] + c[:, None] * pts_body[None, :, 0] - s[:, None] * pts_body[None, :, 1]
     y = poses[:, None, 1] + s[:, None] * pts_body[None, :, 0] + c[:, None] * pts_body[None, :, 1]
-    col = np.floor((x - spec.origin_m[0]) / spec.resolution_m).astype(np.int64)
-    row = np.floor((y - spec.origin_m[1]) / spec.resolution_m).astype(np.int64)
+    fx = (x - spec.origin_m[0]) / spec.resolution_m - 0.5
+    fy = (y - spec.origin_m[1]) / spec.resolution_m - 0.5
     h, w = field.shape
-    ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-    vals = np.where(ok, field[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], 0.0)
-    return vals.mean(axis=1)
+    x0 = np.clip(np.floor(fx).astype(np.int64), 0, w - 2)
+    y0 = np.clip(np.floor(fy).astype(np.int64), 0, h - 2)
+    ax = np.clip(fx - x0, 0.0, 1.0)
+    ay = np.clip(fy - y0, 0.0, 1.0)
+    v = (
+        field[y0, x0] * (1 - ax) * (1 - ay)
+        + field[y0, x0 + 1] * ax * (1 - ay)
+        + field[y0 + 1, x0] * (1 - ax) * ay
+        + field[y0 + 1, x0 + 1] * ax * ay
+    )
+    outside = (fx < 0) | (fx > w - 1) | (fy < 0) | (fy > h - 1)
+    return np.where(outside, 0.0, v).mean(axis=1)
 
 
 def match_scan(
@@ -75,11 +88,21 @@ def match_scan(
     p: MatchParams = MatchParams(),
 ) -> tuple[tuple[float, float, float], float, bool]:
     """(pose, its score, moved): the best pose near `guess` for the scan's end points
-    (pts_body (N, 2), vehicle frame, m). Not moved when too few points or no real gain."""
+    (pts_body (N, 2), vehicle frame, m). Not moved when too few points or no real gain.
+
+    The score is the mean likelihood less a prior pulling toward the guess: along a
+    long wall the likelihood is flat, and without the prior the pose would wander along
+    it on the noise of every scan."""
     if len(pts_body) < p.min_points:
         return guess, 0.0, False
     g = np.array(guess, dtype=np.float64)
-    base = float(_score(field, spec, pts_body, g[None])[0])
+
+    def objective(cand: np.ndarray) -> np.ndarray:
+        d = cand - g
+        prior = (d[:, 0] ** 2 + d[:, 1] ** 2) / p.window_m**2 + (d[:, 2] / p.window_rad) ** 2
+        return _score(field, spec, pts_body, cand) - p.prior_weight * prior
+
+    base = float(objective(g[None])[0])
     best, best_score = g, base
     for win_m, win_rad, st_m, st_rad in (
         (p.window_m, p.window_rad, p.step_m, p.step_rad),
@@ -89,10 +112,10 @@ def match_scan(
         da = np.arange(-win_rad, win_rad + 1e-12, st_rad)
         X, Y, A = np.meshgrid(dx, dx, da, indexing="ij")
         cand = best + np.stack([X.ravel(), Y.ravel(), A.ravel()], axis=-1)
-        scores = _score(field, spec, pts_body, cand)
+        scores = objective(cand)
         k = int(np.argmax(scores))
         if scores[k] > best_score:
             best, best_score = cand[k], float(scores[k])
-    if best_score - base < p.min_gain:
+    if best_score < p.min_score or best_score < base + p.min_gain:
         return guess, base, False
     return (float(best[0]), float(best[1]), float(best[2])), best_score, True

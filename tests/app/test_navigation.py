@@ -227,3 +227,29 @@ def test_a_map_drive_through_the_session_goes_around_an_obstacle():
         assert end.y_m < 0.5  # it went round the right, not through the keep-out
     finally:
         session.close()
+
+
+def test_the_quadrotor_flies_to_a_waypoint_at_its_altitude():
+    from app.modes.waypoints import WaypointMode
+    from tracking.omnicam import ViewBank
+
+    with open_vehicle("sim://quadrotor") as v:
+        v.arm()
+        v.takeoff(2.0)
+        while v.sim.state.phase != "flying":
+            v.sim.step()
+        mode = WaypointMode(v.camera.model, ViewBank(v.camera.model), air=True)
+        mode.add_world([4.0, 3.0])
+        heights = []
+        for _ in range(600):
+            t = v.telemetry()
+            out = mode.command(t, 1.0)
+            v.send(out.command)
+            if out.done:
+                break
+            v.sim.step()
+            heights.append(v.sim.pose().z_m)
+        assert out.done and out.status == "arrived"
+        p = v.sim.pose()
+        assert math.hypot(p.x_m - 4.0, p.y_m - 3.0) < 0.15
+        assert max(abs(h - 2.0) for h in heights) < 0.1

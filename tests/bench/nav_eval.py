@@ -68,7 +68,6 @@ def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama, bank: V
     yaw = float(rng.uniform(-math.pi, math.pi))
     if rough:
         world = replace(world, terrain=_terrain(rng, start))
-        world.__dict__.pop("_static_walls", None)
     sc = replace(base, world=world, start_xy_m=tuple(start), start_yaw_rad=yaw)
     v = SimVehicle(sc, seed=seed, slip=SLIP)
     sim = v.sim
@@ -204,8 +203,11 @@ def map_trial(seed: int, scan_match: bool):
     mp = mode.map_pose(tel.pose)
     map_err = math.hypot(mp.x_m - end.x_m, mp.y_m - end.y_m)
     optimal = known_map_length(sc, mode.grid.spec, start, goal, params.inflation)
+    goal_err = math.hypot(end.x_m - goal[0], end.y_m - goal[1])
     return {
-        "reached": reached and math.hypot(end.x_m - goal[0], end.y_m - goal[1]) < 0.3,
+        "reached": reached and goal_err < 0.3,
+        "within_half": reached and goal_err < 0.5,
+        "goal_err": goal_err if reached else math.nan,
         "ratio": driven / optimal if reached else math.nan,
         "collisions": sim.collisions,
         "dstar": dstar_s,
@@ -220,22 +222,25 @@ def map_trial(seed: int, scan_match: bool):
 def run_map(trials: int) -> None:
     print(f"# map mode: {trials} obstacle worlds per row, 200 x 200 cells of 0.1 m, slip {SLIP}")
     print(
-        "| scan matching | reached | collisions | length / optimal (median, p90) |"
+        "| scan matching | within 0.3 m / 0.5 m of the goal | stop error median (m) |"
+        " collisions | length / optimal (median, p90) |"
         " odometry drift at end (mean m) | map pose error at end (mean m) |"
         " replan per step p50 / p95 (ms) | A* from scratch p50 (ms) | A* / D* Lite (median of"
         " per-step ratios) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for sm in (True, False):
         t0 = time.perf_counter()
         rows = [map_trial(s, sm) for s in range(trials)]
-        ratio = np.array([r["ratio"] for r in rows if r["reached"]])
+        ratio = np.array([r["ratio"] for r in rows if np.isfinite(r["ratio"])] or [math.nan])
         d = np.concatenate([r["dstar"] for r in rows])
         a = np.concatenate([r["astar"] for r in rows])
         allp = np.concatenate([r["plan_all"] for r in rows])
-        fails = [r["status"] for r in rows if not r["reached"]]
+        fails = [r["status"] for r in rows if not r["reached"] and r["status"] != "arrived"]
         print(
-            f"| {'on' if sm else 'off'} | {sum(r['reached'] for r in rows)}/{trials} | "
+            f"| {'on' if sm else 'off'} | {sum(r['reached'] for r in rows)}/{trials} / "
+            f"{sum(r['within_half'] for r in rows)}/{trials} | "
+            f"{np.nanmedian([r['goal_err'] for r in rows]):.2f} | "
             f"{sum(r['collisions'] for r in rows)} | "
             f"{np.median(ratio):.3f}, {np.percentile(ratio, 90):.3f} | "
             f"{np.mean([r['drift'] for r in rows]):.2f} | "
