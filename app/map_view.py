@@ -36,7 +36,8 @@ def xy_to_map_pixel(nav: NavView, shape: tuple[int, int], xy_m: np.ndarray) -> n
 
 def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
     """RGB image (size_px square): free light, unknown grey, occupied black; risk orange,
-    keep-out red; the plan green; the goal a ring; waypoints blue; the vehicle a wedge."""
+    keep-out red; the plan green; the goal a ring; waypoints blue; the vehicle a wedge,
+    its trail purple, the ray to the servo target green, the tracker's view a blue wedge."""
     lo = nav.occupancy
     grey = np.full(lo.shape, 150, np.uint8)
     grey[lo < -0.3] = 235
@@ -52,6 +53,32 @@ def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
     def px(xy):
         return np.round(xy_to_map_pixel(nav, shape, xy)).astype(np.int32)
 
+    if len(nav.trail_xy_m) > 1:
+        cv2.polylines(img, [px(nav.trail_xy_m)], False, (150, 60, 200), 1, cv2.LINE_AA)
+    v = nav.pose
+    here = np.array([v.x_m, v.y_m])
+    reach = 0.45 * min(shape) * nav.grid_resolution_m * nav.occupancy.shape[0] / shape[0]
+    if nav.view_azimuth_rad is not None:  # the tracker's virtual view, as a wedge
+        for side in (-1, 1):
+            a = v.yaw_rad + nav.view_azimuth_rad + side * nav.view_half_fov_rad
+            end = here + 0.3 * reach * np.array([math.cos(a), math.sin(a)])
+            cv2.line(
+                img,
+                *(tuple(int(q) for q in p) for p in px(np.array([here, end]))),
+                (80, 160, 255),
+                1,
+                cv2.LINE_AA,
+            )
+    if nav.bearing_rad is not None:  # the ray to the servo target
+        a = v.yaw_rad + nav.bearing_rad
+        end = here + reach * np.array([math.cos(a), math.sin(a)])
+        cv2.line(
+            img,
+            *(tuple(int(q) for q in p) for p in px(np.array([here, end]))),
+            (0, 200, 0),
+            1,
+            cv2.LINE_AA,
+        )
     if len(nav.path_xy_m) > 1:
         cv2.polylines(img, [px(nav.path_xy_m)], False, (0, 170, 0), 1, cv2.LINE_AA)
     if nav.goal_xy_m is not None:
@@ -60,7 +87,6 @@ def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
     for w in nav.waypoints:
         p = px(w.xy_m)[0]
         cv2.circle(img, tuple(int(v) for v in p), 3, (30, 90, 255), -1)
-    v = nav.pose
     c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
     tip = np.array([v.x_m, v.y_m]) + 0.5 * np.array([c, s])
     left = np.array([v.x_m, v.y_m]) + 0.25 * np.array([-c - s, -s + c])

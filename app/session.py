@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
@@ -46,12 +47,14 @@ from tracking.template import TemplateTracker, TrackerParams, TrackState
 
 MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
 MAX_TRACK_AGE_S = 0.25  # a track older than this is not steered by
+TRAIL_STEP_M = 0.1  # the trail on the map: a point every this far
+TRAIL_POINTS = 3000
 POSE_HISTORY_S = 3.0  # clicks are back-projected from the pose of the frame they were made on
 
 
 @dataclass(frozen=True, eq=False)
 class NavView:
-    """The waypoint and map modes' state for drawing: all in the map frame (m)."""
+    """What the map shows, in every mode: all in the map frame (m, rad)."""
 
     waypoints: tuple[Waypoint, ...]
     pose: Pose  # the vehicle, map frame
@@ -62,6 +65,10 @@ class NavView:
     keep_out: np.ndarray | None = field(repr=False)
     grid_origin_m: tuple[float, float] = (0.0, 0.0)
     grid_resolution_m: float = 0.1
+    trail_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    bearing_rad: float | None = None  # the servo target's azimuth, vehicle frame
+    view_azimuth_rad: float | None = None  # the tracker's virtual view, vehicle frame
+    view_half_fov_rad: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +133,7 @@ class Session:
         )
         self.map_mode = MapMode(air, map_params or MapParams())
         self._poses: list[tuple[float, Pose, Frame]] = []  # (stamp, odometry pose, frame)
+        self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self.driving = False
         self.mode_status = "idle"
         self.last_tracked_s = -math.inf
@@ -235,7 +243,7 @@ class Session:
             self.cycles,
             self._take_notices(),
             self.mode,
-            self._nav_view(telemetry) if self.mode != "servo" else None,
+            self._nav_view(telemetry),
         )
         with self._snap_lock:
             self._snapshot = snap
@@ -251,6 +259,11 @@ class Session:
     def _nav_view(self, telemetry: Telemetry) -> NavView:
         m = self.map_mode
         g = m.grid
+        pose = m.map_pose(telemetry.pose)
+        here = (pose.x_m, pose.y_m)
+        if not self._trail or math.dist(self._trail[-1], here) > TRAIL_STEP_M:
+            self._trail.append(here)
+        track, lut = self.track, self.tracker.lut if self.tracker else None
         return NavView(
             self.waypoint_mode.waypoints,
             m.map_pose(telemetry.pose),
@@ -261,6 +274,10 @@ class Session:
             None if g is None else g.keep_out.copy(),
             (0.0, 0.0) if g is None else g.spec.origin_m,
             0.1 if g is None else g.spec.resolution_m,
+            np.array(self._trail).reshape(-1, 2),
+            track.azimuth_rad if track is not None and track.tracking else None,
+            lut.view.azimuth_rad if lut is not None else None,
+            math.atan((lut.view.width - 1) / 2 / lut.view.f) if lut is not None else 0.0,
         )
 
     def seen_at(self, stamp_s: float) -> tuple[Pose, Frame] | None:
