@@ -39,6 +39,7 @@ class MapParams:
     match_every: int = 1  # scans between matches
     min_scans_to_match: int = 5
     escape_m: float = 1.0  # a start inside the inflated zone plans from a free cell this near
+    max_scan_age_s: float = 1.0  # driving on a map no longer being updated is driving blind
 
 
 class MapMode:
@@ -111,8 +112,8 @@ class MapMode:
     def set_goal(self, xy_m) -> None:
         """A goal in the map frame (m); ValueError when it cannot be one."""
         xy = np.asarray(xy_m, dtype=np.float64).reshape(2)
-        if self.grid is None:
-            raise ValueError("no map yet")
+        if self.grid is None or self._scans_seen == 0:
+            raise ValueError("no range scans from this vehicle: the map mode needs a range sensor")
         if not np.all(np.isfinite(xy)) or not self.grid.spec.inside(self.grid.spec.cell_of(xy)):
             raise ValueError("the goal is outside the map")
         cell = self.grid.spec.cell_of(xy)
@@ -147,6 +148,8 @@ class MapMode:
     def command(self, telemetry: Telemetry, speed_limit_m_s: float) -> ModeOutput:
         if self.goal_xy_m is None or self.grid is None:
             return ModeOutput(STOP, "no goal", True)
+        if telemetry.stamp_s - self._last_scan_stamp > self.params.max_scan_age_s:
+            return ModeOutput(STOP, "stopped: no fresh range scan", False)
         pose = self.map_pose(telemetry.pose)
         if self.air and self.altitude_m is None:
             self.altitude_m = pose.z_m

@@ -253,3 +253,21 @@ def test_the_quadrotor_flies_to_a_waypoint_at_its_altitude():
         p = v.sim.pose()
         assert math.hypot(p.x_m - 4.0, p.y_m - 3.0) < 0.15
         assert max(abs(h - 2.0) for h in heights) < 0.1
+
+
+def test_map_mode_refuses_without_a_scanner_and_stops_when_scans_stop():
+    from dataclasses import replace
+
+    mode = MapMode(False)
+    v = SimVehicle("street")
+    tel = v.telemetry()
+    mode.observe(replace(tel, scan=None))
+    with pytest.raises(ValueError, match="range sensor"):
+        mode.set_goal((3.0, 0.0))
+    mode.observe(tel)
+    mode.set_goal((3.0, 0.0))
+    out = mode.command(tel, 0.5)
+    assert not out.command.is_zero
+    later = replace(tel, stamp_s=tel.stamp_s + 1.5, scan=None)
+    out = mode.command(later, 0.5)
+    assert out.command.is_zero and "no fresh range scan" in out.status
