@@ -177,7 +177,6 @@ class Session:
         self._poses.append((frame.stamp_s, telemetry.pose, frame))
         while self._poses and self._poses[0][0] < frame.stamp_s - POSE_HISTORY_S:
             self._poses.pop(0)
-        self.map_mode.observe(telemetry)
         for intent in self.inbox.drain():
             self._apply(intent, frame)
         self.waypoint_mode.observe(frame, self._map_telemetry(telemetry))
@@ -225,6 +224,9 @@ class Session:
                 cmd = STOP
             sent = self.vehicle.send(cmd)
         glass_to_command_s = time.perf_counter() - t_frame
+        # the map takes the scan after the command is out: mapping and scan matching cost
+        # milliseconds no command should wait for (the map mode steers by last cycle's map)
+        self.map_mode.observe(telemetry)
         self.sent.append((frame.stamp_s, sent))
         if len(self.sent) > 10000:
             del self.sent[:5000]
