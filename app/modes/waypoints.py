@@ -2,9 +2,11 @@
 panorama or the view; each click is back-projected to the world through the camera on
 flat ground (tracking/ground.py) and driven through in order.
 
-A waypoint is kept in the odometry frame with a covariance. A far click is poorly known
-along its range (the error grows as range^2 / camera height), so each click also starts
-a small template tracker on the ground at the clicked pixel (the servo tracker, reused);
+A waypoint is kept in the map frame (odometry corrected by scan matching) with a
+covariance. A far click is poorly known along its range (the error grows as range^2 /
+camera height). With `refine` (off by default: measured, it made the stop worse, see the
+README) each click also starts a small template tracker on the ground at the clicked
+pixel (the servo tracker, reused);
 every frame it still tracks, the point is back-projected again from the vehicle's new
 pose, gated at chi^2's 99 % (tracking/ground.py refine_ground_point). The closer the
 vehicle, the better the measurement, so the vehicle should stop where the operator
@@ -52,7 +54,9 @@ class WaypointParams:
     click_sigma_rad: float = math.radians(0.35)  # about one panorama pixel
     track_sigma_rad: float = math.radians(0.3)
     odometry_error_per_m: float = 0.05  # dead reckoning's error (m) per metre driven, 1 sigma
-    refine: bool = True
+    # off by default: measured (make waypoints) it moved the stop further from the click
+    # (median 0.13 -> 0.33 m on flat ground): the ground tracker drifts on the texture
+    refine: bool = False
     box_px: int = 31  # the ground template's side in the view, at most
     max_trackers: int = 6
     lost_after_s: float = 1.0  # a ground tracker not tracking this long is dropped

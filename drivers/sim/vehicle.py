@@ -47,7 +47,9 @@ class SimCamera(CameraSource):
                 elif delay < -1.0:  # fell far behind (debugger, load): do not sprint
                     self._t0_wall -= delay
             self.sim.step()
-        return Frame(self.sim.render(), self.sim.t_s, self.sim.frame_index)
+        frame = Frame(self.sim.render(), self.sim.t_s, self.sim.frame_index)
+        self.sim.scan()  # the frame's range sweep, taken with it (telemetry hands it over)
+        return frame
 
 
 class SimVehicle(Vehicle):

@@ -82,6 +82,123 @@ def with_browser() -> tuple[list[float], list[float]]:
         return out, rtt
 
 
+def _console_with_pages(n_pages: int, throttle_first: float = 1.0):
+    """A realtime console and n Chromium pages (the first one drives); the first page's
+    CPU slowed `throttle_first` times through the DevTools protocol when > 1."""
+    from playwright.sync_api import sync_playwright
+
+    from app.control import ControlGate
+    from app.ui import OperatorUI
+    from tests.browser.conftest import ARGS, CHROMIUM
+
+    v = open_vehicle("sim://skid-steer?realtime=1")
+    session = Session(v, v.camera, control=ControlGate(2.0))
+    ui = OperatorUI(session, host="127.0.0.1", port=0)
+    ui.start()
+    pw = sync_playwright().start()
+    ctx = pw.chromium.launch_persistent_context(
+        "/tmp/omniteleop-bench-profile",
+        executable_path=CHROMIUM,
+        headless=True,
+        viewport={"width": 1400, "height": 1000},
+        args=ARGS,
+    )
+    pages = []
+    for i in range(n_pages):
+        page = ctx.new_page()
+        if i == 0 and throttle_first > 1:
+            cdp = ctx.new_cdp_session(page)
+            cdp.send("Emulation.setCPUThrottlingRate", {"rate": throttle_first})
+        page.goto(ui.url + "?fixedDpr=1")
+        pages.append(page)
+
+    def close():
+        ctx.close()
+        pw.stop()
+        ui.stop()
+        session.close()
+
+    return v, session, ui, pages, close
+
+
+def loop_under_pages(n_pages: int, throttle: float, seconds: float = 20.0):
+    """The loop's cycle periods (s) and glass-to-command times while the pages watch a
+    servo drive; a stalled cycle shows as a long period."""
+    v, session, ui, pages, close = _console_with_pages(n_pages, throttle)
+    try:
+        deadline = time.monotonic() + 30
+        while not ui.gate.live() and time.monotonic() < deadline:
+            session.step()
+        session.step()
+        session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
+        periods, lat = [], []
+        t_prev = time.monotonic()
+        t_end = t_prev + seconds
+        while time.monotonic() < t_end:
+            snap = session.step()
+            now = time.monotonic()
+            periods.append(now - t_prev)
+            t_prev = now
+            lat.append(snap.glass_to_command_s)
+        return periods, lat, ui.frames_shown
+    finally:
+        close()
+
+
+def click_to_first_command(clicks: int = 10) -> list[float]:
+    """From a page's click on the ground (waypoints mode) to the first moving command at
+    the driver, s. The loop runs at the camera's 15 Hz: up to 67 ms of it is the wait for
+    the next cycle."""
+    from app.intents import Cancel, SetMode
+    from tests.browser.gestures import scene_box, screen_of
+    from tracking.ground import ground_direction
+
+    v, session, ui, pages, close = _console_with_pages(1)
+    page = pages[0]
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
+    loop.start()
+    out = []
+    try:
+        deadline = time.monotonic() + 30
+        while not ui.gate.live() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        session.inbox.put(SetMode("waypoints"))
+        time.sleep(1.0)
+        client = next(iter(ui.server.get_clients().values()))
+        rng = np.random.default_rng(0)
+        for _ in range(clicks):
+            session.inbox.put(Cancel())
+            time.sleep(1.0)
+            pose = v.sim.pose()
+            a = rng.uniform(-1, 1)
+            xy = np.array([pose.x_m, pose.y_m]) + 3.0 * np.array([np.cos(a), np.sin(a)])
+            az, el = ground_direction(pose, xy, 0.0)
+            px, py = ui.panorama.direction_to_pixel(az, el).reshape(2)
+            sx, sy = screen_of(ui, client, ui.layout.panorama, px, py, scene_box(page))
+            t0 = time.monotonic()
+            page.mouse.click(sx, sy)
+            while v.sim.last_command.is_zero and time.monotonic() - t0 < 5:
+                time.sleep(0.001)
+            out.append(time.monotonic() - t0)
+    finally:
+        stop.set()
+        loop.join(timeout=3)
+        close()
+    return out
+
+
+def period_row(name, periods, lat, frames):
+    a = np.asarray(periods) * 1000
+    p50, p95 = np.percentile(a, [50, 95])
+    late = int((a > 2 * 1000 / 15).sum())
+    g95 = np.percentile(np.asarray(lat) * 1000, 95)
+    return (
+        f"| {name} | {len(a)} | {p50:.1f} | {p95:.1f} | {a.max():.1f} | {late} | {g95:.2f} |"
+        f" {frames} |"
+    )
+
+
 def row(name, xs):
     a = np.asarray(xs) * 1000
     p50, p95 = np.percentile(a, [50, 95])
@@ -97,6 +214,16 @@ def main() -> int:
         lat, rtt = with_browser()
         print(row("with the console and one Chromium page", lat))
         print(row("controlling page heartbeat round trip", rtt))
+        print(row("click on the ground to the first moving command", click_to_first_command()))
+        print("\n### The loop under slow and many pages (15 Hz camera: a period is 66.7 ms)\n")
+        print(
+            "| pages | cycles | period p50 (ms) | p95 | max | periods over 2 frames |"
+            " glass-to-command p95 (ms) | frames drawn |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        print(period_row("one page", *loop_under_pages(1, 1.0)))
+        print(period_row("one page, its CPU slowed 20x", *loop_under_pages(1, 20.0)))
+        print(period_row("four pages, the first slowed 20x", *loop_under_pages(4, 20.0)))
     return 0
 
 
