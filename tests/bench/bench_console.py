@@ -41,45 +41,24 @@ def headless() -> list[float]:
 
 
 def with_browser() -> tuple[list[float], list[float]]:
-    from playwright.sync_api import sync_playwright
+    v, session, ui, pages, close = _console_with_pages(1)
+    try:
+        stop = threading.Event()
 
-    from app.control import ControlGate
-    from app.ui import OperatorUI
-    from tests.browser.conftest import ARGS, CHROMIUM
+        def run_loop():  # the loop runs while the page connects and takes control
+            while not stop.is_set():
+                session.step()
 
-    with open_vehicle("sim://skid-steer?realtime=1") as v:
-        session = Session(v, v.camera, control=ControlGate(2.0))
-        ui = OperatorUI(session, host="127.0.0.1", port=0)
-        ui.start()
-        out: list[float] = []
-        with sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(
-                "/tmp/omniteleop-bench-profile",
-                executable_path=CHROMIUM,
-                headless=True,
-                viewport={"width": 1400, "height": 1000},
-                args=ARGS,
-            )
-            page = ctx.new_page()
-            page.goto(ui.url + "?fixedDpr=1")
-            stop = threading.Event()
-
-            def run_loop():  # the loop runs while the page connects and takes control
-                while not stop.is_set():
-                    session.step()
-
-            pump = threading.Thread(target=run_loop)
-            deadline = time.monotonic() + 30
-            pump.start()
-            while not ui.gate.live() and time.monotonic() < deadline:
-                time.sleep(0.1)
-            stop.set()
-            pump.join()
-            out = drive(session, v, CYCLES)
-            rtt = list(ui.heartbeat_rtt_s)
-            ctx.close()
-        ui.stop()
-        return out, rtt
+        pump = threading.Thread(target=run_loop)
+        deadline = time.monotonic() + 30
+        pump.start()
+        while not ui.gate.live() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        stop.set()
+        pump.join()
+        return drive(session, v, CYCLES), list(ui.heartbeat_rtt_s)
+    finally:
+        close()
 
 
 def _console_with_pages(n_pages: int, throttle_first: float = 1.0):
