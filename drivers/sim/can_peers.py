@@ -78,6 +78,7 @@ class CanPeer:
         self.received: list[tuple[int, bytes, bool]] = []  # every frame from the host
         self.counters: Counter[str] = Counter()
         self.silent = False  # stop answering (a dead base), keep listening
+        self.tick_dt_s = 1.0 / self.tick_hz  # the time the last tick covered
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
         self._lock = threading.Lock()
@@ -107,7 +108,10 @@ class CanPeer:
                 except Exception:  # a frame the base cannot read: counted, ignored
                     self.counters["undecodable"] += 1
             if now >= next_tick:
-                self.plant.advance(now - last)
+                # the wheels turn for the time that really passed, as the plant moves: ticks
+                # come late under load, and a nominal dt made the encoders lag the plant
+                self.tick_dt_s = now - last
+                self.plant.advance(self.tick_dt_s)
                 last = now
                 next_tick = now + period
                 self.on_tick(now)
@@ -183,7 +187,7 @@ class AgilexBasePeer(CanPeer):
             self.counters["timeouts"] += 1
         v, w = self.plant.velocities()
         left, right = wheel_speeds(v, w, self.track_m)
-        dt = 1.0 / self.tick_hz
+        dt = self.tick_dt_s
         self.wheel_m[0] += left * dt
         self.wheel_m[1] += right * dt
 
@@ -311,7 +315,7 @@ class ODrivePairPeer(CanPeer):
         )
         v, w = self.plant.velocities()
         left, right = wheel_speeds(v, w, self.track_m)
-        dt = 1.0 / self.tick_hz
+        dt = self.tick_dt_s
         self.pos_rev[0] += self.signs[0] * left / self.per_rev_m * dt
         self.pos_rev[1] += self.signs[1] * right / self.per_rev_m * dt
 

@@ -188,7 +188,14 @@ def test_odrive_closed_loop_velocity_odometry_and_idle_on_close():
         assert t.forward_m_s == pytest.approx(0.4, abs=0.02)
         assert t.yaw_rate_rad_s == pytest.approx(-0.5, abs=0.03)
         vehicle.stop()
-        assert wait_for(lambda: peer.plant.state.yaw_rate_rad_s == 0, 2.0)
+
+        # compare once the plant is at rest: while it still rolls, the odometry lags it by
+        # a feedback period (0.2 m/s x a few tens of ms), which is not what is tested here
+        def at_rest() -> bool:
+            st = peer.plant.state
+            return st.yaw_rate_rad_s == 0 and st.forward_m_s == 0
+
+        assert wait_for(at_rest, 2.0)
         time.sleep(0.1)
         t = vehicle.telemetry()
         st = peer.plant.state
