@@ -57,28 +57,19 @@ def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
         cv2.polylines(img, [px(nav.trail_xy_m)], False, (150, 60, 200), 1, cv2.LINE_AA)
     v = nav.pose
     here = np.array([v.x_m, v.y_m])
-    reach = 0.45 * min(shape) * nav.grid_resolution_m * nav.occupancy.shape[0] / shape[0]
+
+    def ray(angle_rad: float, length_m: float, colour) -> None:
+        """A line from the vehicle at this world angle."""
+        end = here + length_m * np.array([math.cos(angle_rad), math.sin(angle_rad)])
+        cv2.polylines(img, [px(np.array([here, end]))], False, colour, 1, cv2.LINE_AA)
+
+    reach_m = 0.45 * nav.occupancy.shape[0] * nav.grid_resolution_m  # about to the map's edge
     if nav.view_azimuth_rad is not None:  # the tracker's virtual view, as a wedge
         for side in (-1, 1):
             a = v.yaw_rad + nav.view_azimuth_rad + side * nav.view_half_fov_rad
-            end = here + 0.3 * reach * np.array([math.cos(a), math.sin(a)])
-            cv2.line(
-                img,
-                *(tuple(int(q) for q in p) for p in px(np.array([here, end]))),
-                (80, 160, 255),
-                1,
-                cv2.LINE_AA,
-            )
+            ray(a, 0.3 * reach_m, (80, 160, 255))
     if nav.bearing_rad is not None:  # the ray to the servo target
-        a = v.yaw_rad + nav.bearing_rad
-        end = here + reach * np.array([math.cos(a), math.sin(a)])
-        cv2.line(
-            img,
-            *(tuple(int(q) for q in p) for p in px(np.array([here, end]))),
-            (0, 200, 0),
-            1,
-            cv2.LINE_AA,
-        )
+        ray(v.yaw_rad + nav.bearing_rad, reach_m, (0, 200, 0))
     if len(nav.path_xy_m) > 1:
         cv2.polylines(img, [px(nav.path_xy_m)], False, (0, 170, 0), 1, cv2.LINE_AA)
     if nav.goal_xy_m is not None:
@@ -88,8 +79,8 @@ def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
         p = px(w.xy_m)[0]
         cv2.circle(img, tuple(int(v) for v in p), 3, (30, 90, 255), -1)
     c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
-    tip = np.array([v.x_m, v.y_m]) + 0.5 * np.array([c, s])
-    left = np.array([v.x_m, v.y_m]) + 0.25 * np.array([-c - s, -s + c])
-    right = np.array([v.x_m, v.y_m]) + 0.25 * np.array([-c + s, -s - c])
+    tip = here + 0.5 * np.array([c, s])
+    left = here + 0.25 * np.array([-c - s, -s + c])
+    right = here + 0.25 * np.array([-c + s, -s - c])
     cv2.fillPoly(img, [px(np.array([tip, left, right]))], (255, 0, 200))
     return img

@@ -34,6 +34,7 @@ from app.intents import (
     SetMode,
     SetSpeedLimit,
 )
+from app.modes import view_towards
 from app.modes.map_nav import MapMode, MapParams
 from app.modes.servo import ServoParams, servo_command
 from app.modes.waypoints import Waypoint, WaypointMode, WaypointParams
@@ -42,10 +43,9 @@ from drivers.camera import CameraSource, Frame
 from drivers.errors import ConfigError
 from tracking.frames import Pose
 from tracking.ground import GroundPointError
-from tracking.omnicam import ViewBank, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
+from tracking.omnicam import ViewBank, ViewLUT, direction_to_ray, ray_to_direction
 from tracking.template import TemplateTracker, TrackerParams, TrackState
 
-MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
 MAX_TRACK_AGE_S = 0.25  # a track older than this is not steered by
 TRAIL_STEP_M = 0.1  # the trail on the map: a point every this far
 TRAIL_POINTS = 3000
@@ -132,7 +132,7 @@ class Session:
             camera.model, self.bank, air, camera_height_m, waypoints or WaypointParams()
         )
         self.map_mode = MapMode(air, map_params or MapParams())
-        self._poses: list[tuple[float, Pose, Frame]] = []  # (stamp, odometry pose, frame)
+        self._poses: deque[tuple[float, Pose, Frame]] = deque()  # (stamp, odometry pose, frame)
         self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self.driving = False
         self.mode_status = "idle"
@@ -175,11 +175,14 @@ class Session:
         t_frame = time.perf_counter()
         telemetry = self.vehicle.telemetry()
         self._poses.append((frame.stamp_s, telemetry.pose, frame))
-        while self._poses and self._poses[0][0] < frame.stamp_s - POSE_HISTORY_S:
-            self._poses.pop(0)
+        while self._poses[0][0] < frame.stamp_s - POSE_HISTORY_S:
+            self._poses.popleft()
         for intent in self.inbox.drain():
             self._apply(intent, frame)
-        self.waypoint_mode.observe(frame, self._map_telemetry(telemetry))
+        # the pose in the map frame (odometry corrected by scan matching): waypoints and
+        # goals live there, so wheel slip does not carry them away
+        in_map = replace(telemetry, pose=self.map_mode.map_pose(telemetry.pose))
+        self.waypoint_mode.observe(frame, in_map)
         tracker = self.tracker
         if tracker is not None and self.track is not None and self.track.stamp_s < frame.stamp_s:
             self.track = tracker.update(frame.image, frame.stamp_s, telemetry.yaw_rate_rad_s)
@@ -198,7 +201,7 @@ class Session:
             )
         elif self.driving and self.mode != "servo":
             active = self.waypoint_mode if self.mode == "waypoints" else self.map_mode
-            out = active.command(self._map_telemetry(telemetry), self.speed_limit_m_s)
+            out = active.command(in_map, self.speed_limit_m_s)
             cmd, self.mode_status = out.command, out.status
             if out.done:
                 self.driving = False
@@ -253,22 +256,17 @@ class Session:
             self.recorder.record_cycle(snap)
         return snap
 
-    def _map_telemetry(self, telemetry: Telemetry) -> Telemetry:
-        """Telemetry with the pose in the map frame (odometry corrected by scan matching):
-        waypoints and goals live there, so wheel slip does not carry them away."""
-        return replace(telemetry, pose=self.map_mode.map_pose(telemetry.pose))
-
     def _nav_view(self, telemetry: Telemetry) -> NavView:
         m = self.map_mode
         g = m.grid
-        pose = m.map_pose(telemetry.pose)
+        pose = m.map_pose(telemetry.pose)  # after this cycle's scan matching
         here = (pose.x_m, pose.y_m)
         if not self._trail or math.dist(self._trail[-1], here) > TRAIL_STEP_M:
             self._trail.append(here)
         track, lut = self.track, self.tracker.lut if self.tracker else None
         return NavView(
             self.waypoint_mode.waypoints,
-            m.map_pose(telemetry.pose),
+            pose,
             None if m.goal_xy_m is None else m.goal_xy_m.copy(),
             m.path_xy_m.copy(),
             None if g is None else g.logodds.copy(),
@@ -460,8 +458,7 @@ class Session:
         if np.linalg.norm(centre) < 1e-6:
             raise ValueError("degenerate box")
         az, el = ray_to_direction(centre)
-        el = float(np.clip(el, -MAX_VIEW_ALTITUDE_RAD, MAX_VIEW_ALTITUDE_RAD))
-        view = VirtualView(float(az), el)
+        view = view_towards(float(az), float(el))
         px = view.ray_to_pixel(rays)
         if not np.all(np.isfinite(px)):
             raise ValueError("box too wide to fit one view")

@@ -448,11 +448,7 @@ class OperatorUI:
             px = pixel_of_click(plane, origin, direction)
             if px is None:
                 continue
-            p = np.array([px])
-            if plane is L.panorama:
-                az, el = self.panorama.pixel_to_direction(p)
-            else:
-                az, el = ray_to_direction(self._current_lut.view.pixel_to_ray(p))
+            az, el = self._directions(plane, np.array([px]))
             self.session.inbox.put(
                 AddWaypoint(float(az[0]), float(el[0]), self._drawn_stamp, plane.name)
             )
@@ -475,12 +471,16 @@ class OperatorUI:
         w, h = px[:, 0].max() - px[:, 0].min(), px[:, 1].max() - px[:, 1].min()
         if w < 4 or h < 4:
             return self._tell("drag ignored: the box is too small (at least 4 x 4 pixels)")
-        if plane is L.panorama:
-            az, el = self.panorama.pixel_to_direction(px)
-        else:
-            az, el = ray_to_direction(self._current_lut.view.pixel_to_ray(px))
+        az, el = self._directions(plane, px)
         self.session.inbox.put(Designate(np.stack([az, el], axis=-1), plane.name))
         return "designated"
+
+    def _directions(self, plane: ImagePlane, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(azimuth, elevation), rad, vehicle frame, of pixels (N, 2) of the panorama or
+        of the view as it is drawn now."""
+        if plane is self.layout.panorama:
+            return self.panorama.pixel_to_direction(px)
+        return ray_to_direction(self._current_lut.view.pixel_to_ray(px))
 
     def _paint(self, px: np.ndarray) -> str:
         kind = str(self.paint_select.value)

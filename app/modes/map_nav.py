@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.modes.waypoints import ModeOutput
+from app.modes import ModeOutput
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from app.nav.grid import BLOCKED, GridSpec, Inflation, OccupancyGrid, cost_map, scan_in_world
 from app.nav.planner import DStarLite
@@ -201,12 +201,12 @@ class MapMode:
             return None
         if cost[cell] != BLOCKED:
             return cell
+        # the nearest free cell within escape_m (the first in row order among equals)
         k = int(math.ceil(self.params.escape_m / spec.resolution_m))
-        r0, c0 = cell
-        best, best_d = None, math.inf
-        for r in range(max(0, r0 - k), min(spec.shape[0], r0 + k + 1)):
-            for c in range(max(0, c0 - k), min(spec.shape[1], c0 + k + 1)):
-                d = (r - r0) ** 2 + (c - c0) ** 2
-                if cost[r, c] != BLOCKED and d < best_d:
-                    best, best_d = (r, c), d
-        return best
+        r0, c0 = max(0, cell[0] - k), max(0, cell[1] - k)
+        free = np.argwhere(cost[r0 : cell[0] + k + 1, c0 : cell[1] + k + 1] != BLOCKED)
+        if len(free) == 0:
+            return None
+        free += (r0, c0)
+        r, c = free[np.argmin(((free - cell) ** 2).sum(axis=1))]
+        return int(r), int(c)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from app.modes import ModeOutput
 from drivers.base import STOP, Telemetry, VelocityCommand
 from tracking.template import TrackState
 
@@ -26,13 +27,6 @@ class ServoParams:
     lost_stop_s: float = 2.0
 
 
-@dataclass(frozen=True)
-class ServoOutput:
-    command: VelocityCommand
-    status: str  # "driving", "searching", "arrived", "target lost"
-    done: bool
-
-
 def servo_command(
     track: TrackState,
     telemetry: Telemetry | None,
@@ -41,7 +35,7 @@ def servo_command(
     now_s: float,
     params: ServoParams = ServoParams(),
     previous: VelocityCommand = STOP,
-) -> ServoOutput:
+) -> ModeOutput:
     """One servo step. Angles in radians; azimuth error is the target's azimuth itself.
 
     While the tracker recovers (up to lost_stop_s) the vehicle keeps its way at no more
@@ -49,24 +43,24 @@ def servo_command(
     stops while the tracker searches all around, and the mode ends when the tracker gives up.
     """
     if track.status == "lost":
-        return ServoOutput(STOP, "target lost", True)
+        return ModeOutput(STOP, "target lost", True)
     if not track.tracking:
         if now_s - last_tracked_s > params.lost_stop_s or track.status == "wide search":
-            return ServoOutput(STOP, "target lost: searching (stopped)", False)
+            return ModeOutput(STOP, "target lost: searching (stopped)", False)
         fwd = max(0.0, min(previous.forward_m_s, 0.5 * speed_limit_m_s))
-        return ServoOutput(VelocityCommand(forward_m_s=fwd), "recovering", False)
+        return ModeOutput(VelocityCommand(forward_m_s=fwd), "recovering", False)
     rng = telemetry.range_ahead_m if telemetry is not None else None
     if (
         rng is not None
         and abs(track.azimuth_rad) < math.radians(10)
         and rng < params.arrive_range_m
     ):
-        return ServoOutput(STOP, "arrived", True)
+        return ModeOutput(STOP, "arrived", True)
     if rng is None and track.subtended_rad >= params.arrive_subtended_rad:
-        return ServoOutput(STOP, "arrived", True)
+        return ModeOutput(STOP, "arrived", True)
     err = track.azimuth_rad
     yaw = max(
         -params.max_yaw_rate_rad_s, min(params.max_yaw_rate_rad_s, params.yaw_gain_per_s * err)
     )
     fwd = speed_limit_m_s * max(0.0, 1.0 - abs(err) / params.slow_down_error_rad)
-    return ServoOutput(VelocityCommand(forward_m_s=fwd, yaw_rate_rad_s=yaw), "driving", False)
+    return ModeOutput(VelocityCommand(forward_m_s=fwd, yaw_rate_rad_s=yaw), "driving", False)

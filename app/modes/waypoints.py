@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from app.modes import ModeOutput, view_towards
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from drivers.base import STOP, Telemetry
 from drivers.camera import Frame
@@ -45,7 +46,6 @@ GROUND_TRACKER = TrackerParams(
     max_growth=0.1,
     max_aspect_change=0.1,
 )
-MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)
 
 
 @dataclass(frozen=True)
@@ -89,13 +89,6 @@ class Waypoint:
 class _Refiner:
     tracker: TemplateTracker
     last_tracked_s: float
-
-
-@dataclass(frozen=True)
-class ModeOutput:
-    command: object
-    status: str
-    done: bool
 
 
 class WaypointMode:
@@ -164,7 +157,7 @@ class WaypointMode:
         self.altitude_m = None
 
     def _start_tracker(self, az: float, el: float, pose: Pose, frame: Frame) -> _Refiner | None:
-        view = VirtualView(az, max(-MAX_VIEW_ALTITUDE_RAD, min(MAX_VIEW_ALTITUDE_RAD, el)))
+        view = view_towards(az, el)
         lut = ViewLUT.build(self.camera, view)
         cx, cy = view.direction_to_pixel_fast(az, el)
         # the box stays below the horizon: the sky and far walls above a far ground point
