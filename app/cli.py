@@ -51,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="control needs the session token even on 127.0.0.1 (always needed elsewhere)",
     )
     p.add_argument(
+        "--watch-token",
+        action="store_true",
+        help="watching needs the session token too: a page without it gets a form asking"
+        " for it, and nothing of the vehicle",
+    )
+    p.add_argument(
         "--record",
         metavar="FILE.mcap",
         default=None,
@@ -85,14 +91,14 @@ def run(args: argparse.Namespace) -> int:
             raise OmniteleopError(f"{args.vehicle} has no camera of its own: pass --camera")
         if not args.deadman > 0:
             raise OmniteleopError("--deadman must be > 0 s")
-        need = args.require_token or not is_loopback_only(args.host)
+        need = args.require_token or args.watch_token or not is_loopback_only(args.host)
         session = Session(
             vehicle,
             camera,
             speed_limit_m_s=args.speed_limit,
             control=ControlGate(args.deadman, token=ControlGate.new_token() if need else None),
         )
-        ui = OperatorUI(session, host=args.host, port=args.port)
+        ui = OperatorUI(session, host=args.host, port=args.port, watch_token=args.watch_token)
         if args.record:
             from app.recorder import SessionRecorder
 
@@ -111,9 +117,11 @@ def run(args: argparse.Namespace) -> int:
                 raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
             if hasattr(vehicle, "start_tlog"):  # a MAVLink vehicle: its packets beside it
                 vehicle.start_tlog(Path(args.record).with_suffix(".tlog"))
-        lines = [f"omniteleop: {args.vehicle} — open {ui.url}"]
+        url = f"{ui.url}?token={ui.token}" if ui.door else ui.url
+        lines = [f"omniteleop: {args.vehicle} — open {url}"]
         if ui.token is not None:
-            lines.append(f"omniteleop: session token (needed to take control): {ui.token}")
+            needed = "to watch and to take control" if ui.door else "to take control"
+            lines.append(f"omniteleop: session token (needed {needed}): {ui.token}")
         serve_session(session, ui, lines)
         if session.recorder is not None:
             session.recorder.close()

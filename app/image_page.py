@@ -69,11 +69,18 @@ def plane_point(origin: np.ndarray, direction: np.ndarray) -> tuple[float, float
     return float(p[0]), float(p[1])
 
 
-def hold_camera(client: viser.ClientHandle, distance_of_aspect: Callable[[float], float]) -> None:
+def hold_camera(
+    client: viser.ClientHandle,
+    distance_of_aspect: Callable[[float], float],
+    held: Callable[[], bool] = lambda: True,
+) -> Callable:
     """Keep the client's camera at (0, 0, -distance) looking at the origin, image up -y:
-    the page is a flat board of images, whatever the mouse wheel or a drag tries."""
+    the page is a flat board of images, whatever the mouse wheel or a drag tries; while
+    held() says so. Returns the snap-back, to call when held() turns true again."""
 
     def snap_back(cam) -> None:
+        if not held():
+            return
         home = np.array([0.0, 0.0, -distance_of_aspect(cam.aspect)])
         if (
             np.linalg.norm(np.asarray(cam.position) - home) > 1e-4
@@ -85,6 +92,7 @@ def hold_camera(client: viser.ClientHandle, distance_of_aspect: Callable[[float]
 
     client.camera.on_update(snap_back)
     snap_back(client.camera)
+    return snap_back
 
 
 def pixel_of_click(plane: ImagePlane, origin, direction) -> tuple[float, float] | None:

@@ -34,10 +34,9 @@ def xy_to_map_pixel(nav: NavView, shape: tuple[int, int], xy_m: np.ndarray) -> n
     return np.stack([px, py], axis=-1)
 
 
-def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
-    """RGB image (size_px square): free light, unknown grey, occupied black; risk orange,
-    keep-out red; the plan green; the goal a ring; waypoints blue; the vehicle a wedge,
-    its trail purple, the ray to the servo target green, the tracker's view a blue wedge."""
+def grid_rgb(nav: NavView) -> np.ndarray:
+    """The grid's cells as RGB (rows along +y from the origin, columns along +x): free
+    light, unknown grey, occupied black, risk tinted orange, keep-out red."""
     lo = nav.occupancy
     grey = np.full(lo.shape, 150, np.uint8)
     grey[lo < -0.3] = 235
@@ -45,7 +44,14 @@ def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
     img = cv2.cvtColor(grey, cv2.COLOR_GRAY2RGB)
     img[nav.risk > 0] = (img[nav.risk > 0] * 0.5 + np.array([255, 150, 0]) * 0.5).astype(np.uint8)
     img[nav.keep_out] = (220, 40, 40)
-    img = np.ascontiguousarray(img[::-1])  # rows along +y: the image's top is the far y
+    return img
+
+
+def render_map(nav: NavView, size_px: int = MAP_PX) -> np.ndarray:
+    """RGB image (size_px square): free light, unknown grey, occupied black; risk orange,
+    keep-out red; the plan green; the goal a ring; waypoints blue; the vehicle a wedge,
+    its trail purple, the ray to the servo target green, the tracker's view a blue wedge."""
+    img = np.ascontiguousarray(grid_rgb(nav)[::-1])  # rows along +y: the top is the far y
     if img.shape[:2] != (size_px, size_px):
         img = cv2.resize(img, (size_px, size_px), interpolation=cv2.INTER_NEAREST)
     shape = img.shape[:2]

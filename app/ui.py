@@ -47,7 +47,10 @@ from app.intents import (
 )
 from app.map_view import MAP_PX, map_pixel_to_xy, render_map
 from app.session import Session, Snapshot
+from app.token_door import TokenDoor
+from app.world_scene import WorldScene, chase_camera, ground_hit
 from drivers.errors import ConfigError
+from tracking.frames import Pose
 from tracking.omnicam import Panorama, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
 
 UNITS_PER_PX = 0.01  # scene units per image pixel
@@ -63,6 +66,8 @@ HELP = {
     " the vehicle drives through them in order.",
     "map": "Click a goal on the map; the vehicle plans around what its scanner sees."
     " Drag on the map to paint risk or keep-out areas.",
+    "3d": "3D scene: drag to orbit, right-drag to pan, wheel to zoom. A click on the ground"
+    " sets a goal (map mode) or a waypoint (waypoints mode); shift-drag paints.",
 }
 STATE_COLOURS = {
     "tracking": (0, 220, 0),
@@ -111,14 +116,18 @@ class OperatorUI:
         panorama_width: int = 1024,
         rate_hz: float = 10.0,
         require_token: bool | None = None,
+        watch_token: bool = False,
     ) -> None:
         self.session = session
         if session.control is None:  # the console always gates control
             need = not is_loopback_only(host) if require_token is None else require_token
+            need = need or watch_token
             session.control = ControlGate(token=ControlGate.new_token() if need else None)
         self.gate: ControlGate = session.control
         if self.gate.token is None and not is_loopback_only(host):
             raise ConfigError(f"the console on {host} must gate control with a token")
+        if self.gate.token is None and watch_token:
+            raise ConfigError("watching behind the token needs a session token")
         self.token = self.gate.token
         self._roles: dict[int, object] = {}
         self._faults_shown: tuple[str, ...] = ()
@@ -134,8 +143,18 @@ class OperatorUI:
             self.default_lut.view.width,
             self.default_lut.view.height,
         )
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.url = f"http://{host}:{self.server.get_port()}/"
+        self.door: TokenDoor | None = None
+        if watch_token:  # viser on a private loopback port, behind the door
+            self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+            try:
+                self.door = TokenDoor(self.token, host, port, self.server.get_port())
+            except OSError as exc:
+                self.server.stop()
+                raise ConfigError(f"cannot listen on {host}:{port}: {exc}") from exc
+            self.url = f"http://{host}:{self.door.port}/"
+        else:
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+            self.url = f"http://{host}:{self.server.get_port()}/"
         self._stop = threading.Event()
         self._current_lut: ViewLUT = self.default_lut
         self.frames_shown = 0
@@ -163,8 +182,16 @@ class OperatorUI:
         self.pano_handle = self._add_plane("/panorama", L.panorama, 80)
         self.view_handle = self._add_plane("/view", L.view, 85)
         self.map_handle = self._add_plane("/map", L.map, 90)
+        self.world = WorldScene(
+            s.scene,
+            air=self.session.vehicle.capabilities.kind == "air",
+            camera_height_m=self.session.waypoint_mode.camera_height_m,
+        )
+        self._in_3d: set[int] = set()  # pages looking at the 3D scene, not the board
+        self._ground_due = False
         self._nav = None  # the NavView drawn last, for map clicks
         self._drawn_stamp = math.nan  # the frame the operator sees, for ground clicks
+        self._drawn_mode = "servo"
         self.status = s.gui.add_markdown("starting…")
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
@@ -212,8 +239,6 @@ class OperatorUI:
             jpeg_quality=80,
             visible=False,
         )
-        s.scene.on_rect_select()(self._on_rect)
-        s.scene.on_click()(self._on_click)
         s.on_client_connect(self._on_connect)
         s.on_client_disconnect(self._on_disconnect)
 
@@ -374,12 +399,18 @@ class OperatorUI:
 
     def _on_disconnect(self, client) -> None:
         self._roles.pop(client.client_id, None)
+        self._in_3d.discard(client.client_id)
         if self.gate.release(client.client_id):
             self.session.stop_driving("the controlling page closed")
         if not self.server.get_clients():  # nobody watching: no driving
             self.session.stop_driving("the last operator page closed")
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        # pointer gestures are the page's own: the 3D scene gives the plain drag back to
+        # the camera (orbit) and paints with shift-drag. Registered first: after the
+        # token field and its button, a watcher's page was seen never to take a drag
+        client.scene.on_rect_select()(self._on_rect)
+        client.scene.on_click()(self._on_click)
         self._roles[client.client_id] = client.gui.add_markdown("")
         take = client.gui.add_button("Take control")
         take.on_click(lambda _: self.take_control(client))
@@ -390,8 +421,28 @@ class OperatorUI:
         if self.gate.controller is None and self.gate.may_control(client.client_id):
             self.take_control(client)  # the first page on a loopback console drives
         self._refresh_roles()
+        cid = client.client_id
+        board = hold_camera(client, self.layout.fit_distance, lambda: cid not in self._in_3d)
+        toggle = client.gui.add_checkbox("3D scene", False)
+        toggle.on_update(lambda _: self.show_3d(client, bool(toggle.value), board))
 
-        hold_camera(client, self.layout.fit_distance)
+    def show_3d(self, client, on: bool, board) -> None:
+        """Point this page's camera at the 3D scene (behind the vehicle) or back at the board."""
+        cid = client.client_id
+        client.scene.remove_rect_select_callback("all")
+        if on:
+            self._in_3d.add(cid)
+            self._ground_due = True
+            client.scene.on_rect_select(modifier="shift")(self._on_rect_3d)
+            eye, target = chase_camera(self._nav.pose if self._nav is not None else Pose())
+            with client.atomic():
+                client.camera.position, client.camera.look_at = eye, target
+                client.camera.up_direction = (0.0, -1.0, 0.0)
+            client.add_notification("omniteleop", HELP["3d"], auto_close_seconds=6.0)
+        else:
+            self._in_3d.discard(cid)
+            client.scene.on_rect_select()(self._on_rect)
+            board(client.camera)
 
     def _on_rect(self, event) -> None:
         self.drags_seen += 1
@@ -429,7 +480,42 @@ class OperatorUI:
     def _on_click(self, event) -> None:
         if event.client is None or not self.gate.is_controller(event.client.client_id):
             return
-        self.click_scene(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+        o, d = np.asarray(event.ray_origin), np.asarray(event.ray_direction)
+        if event.client.client_id in self._in_3d:
+            self.click_ground(o, d)
+        else:
+            self.click_scene(o, d)
+
+    def click_ground(self, origin: np.ndarray, direction: np.ndarray) -> str:
+        """A click's ray in the 3D scene -> a map click where it meets the ground."""
+        xy = ground_hit(origin, direction, self.world.ground_z_m)
+        if xy is None:
+            return self._tell("click ignored: it does not meet the ground near the vehicle")
+        self.session.inbox.put(MapClick(float(xy[0]), float(xy[1])))
+        return "ground"
+
+    def _on_rect_3d(self, event) -> None:
+        """A shift-drag in the 3D scene paints the ground rectangle its corners span."""
+        if not self.gate.is_controller(event.client.client_id):
+            return
+        cam = event.client.camera
+        pts = []
+        for u, v in (
+            event.screen_min,
+            event.screen_max,
+            (event.screen_min[0], event.screen_max[1]),
+            (event.screen_max[0], event.screen_min[1]),
+        ):
+            xy = ground_hit(
+                *screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v),
+                self.world.ground_z_m,
+            )
+            if xy is None:
+                self._tell("drag ignored: all its corners must lie on the ground")
+                return
+            pts.append(xy)
+        pts = np.array(pts)
+        self._paint_area(pts.min(axis=0), pts.max(axis=0))
 
     def click_scene(self, origin: np.ndarray, direction: np.ndarray) -> str:
         """A click's ray -> a waypoint on the ground (panorama, view) or a map click."""
@@ -483,13 +569,19 @@ class OperatorUI:
         return ray_to_direction(self._current_lut.view.pixel_to_ray(px))
 
     def _paint(self, px: np.ndarray) -> str:
-        kind = str(self.paint_select.value)
         nav = self._nav
-        if kind == "off" or nav is None or nav.occupancy is None:
-            return self._tell("drag on the map ignored: choose what to paint first")
+        if nav is None or nav.occupancy is None:
+            return self._tell("drag on the map ignored: choose the map or waypoints mode")
         shape = (self.layout.map.height_px, self.layout.map.width_px)
         a = map_pixel_to_xy(nav, shape, *px.min(axis=0))
         b = map_pixel_to_xy(nav, shape, *px.max(axis=0))
+        return self._paint_area(a, b)
+
+    def _paint_area(self, a: np.ndarray, b: np.ndarray) -> str:
+        """Paint the chosen kind over the map-frame rectangle with corners a, b (m)."""
+        kind = str(self.paint_select.value)
+        if kind == "off":
+            return self._tell("drag on the map ignored: choose what to paint first")
         self.session.inbox.put(PaintArea(kind, float(a[0]), float(a[1]), float(b[0]), float(b[1])))
         return "painted"
 
@@ -555,8 +647,19 @@ class OperatorUI:
                     if np.all(np.isfinite(q)) and v.contains(q):
                         cv2.circle(view, (int(q[0]), int(q[1])), 5, (30, 90, 255), 2)
             self._nav = nav
-            if nav.occupancy is not None and self.frames_shown % MAP_EVERY == 0:
+            heavy = self.frames_shown % MAP_EVERY == 0
+            if nav.occupancy is not None and heavy:
                 self.map_handle.image = render_map(nav, MAP_PX)
+            if self._in_3d:  # nobody looking: nothing sent
+                gz = self.session.waypoint_mode.ground_z(nav.pose)
+                self.world.draw_pose(nav, self._current_lut.view, gz)
+                if heavy or self._ground_due:
+                    self._ground_due = False
+                    self.world.draw_ground(nav)
+        if snap.mode != self._drawn_mode:  # changed, here or elsewhere (a replay, a test)
+            self._drawn_mode = snap.mode
+            self.mode_select.value = snap.mode
+            self.help.content = HELP.get(snap.mode, "")
         self._drawn_stamp = snap.frame.stamp_s
         self.pano_handle.image = pano
         self.view_handle.image = view
@@ -610,4 +713,6 @@ class OperatorUI:
         for t in (self._thread, self._pinger):
             if t.is_alive():
                 t.join(timeout=2.0)
+        if self.door is not None:
+            self.door.stop()
         self.server.stop()

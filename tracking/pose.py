@@ -61,7 +61,7 @@ class _ObjectModel:
     B: np.ndarray  # (3, N-1) pseudo-inverse of A (full rank)
     B_plane: np.ndarray  # (3, N-1) rank-2 pseudo-inverse (the coplanar solver)
     normal: np.ndarray  # (3,) the thinnest direction: the plane's normal
-    spread: np.ndarray  # (N-1,) |M_i - M_0|
+    max_spread: float  # max |M_i - M_0|
 
 
 _MODELS: dict[bytes, _ObjectModel] = {}
@@ -83,8 +83,8 @@ def _object_model(M: np.ndarray) -> _ObjectModel:
             B = (vt[keep].T / s[keep]) @ U[:, keep].T
             B_plane = (vt[:2].T / s[:2]) @ U[:, :2].T if len(s) >= 2 else B
         normal = vt[-1] if len(vt) == 3 else np.cross(vt[0], vt[1])
-        spread = np.sqrt((A * A).sum(axis=1))
-        for a in (A, B, B_plane, normal, spread):
+        spread = float(np.sqrt((A * A).sum(axis=1)).max()) if len(A) else 0.0
+        for a in (A, B, B_plane, normal):
             a.flags.writeable = False  # shared between calls
         model = _ObjectModel(A, rank, thin, B, B_plane, normal, spread)
         if len(_MODELS) > 64:  # a handful of targets in practice; never grow unbounded
@@ -180,8 +180,9 @@ def posit(
     # 3x3 Gx, Gy are made once per image, so an iteration is a few 3-vector operations
     (I0, J0) = ((x_t - m0[:, None]) @ B.T).tolist()
     Gx, Gy = ((B[None, :, :] * x_t[:, None, :]) @ model.A).tolist()
-    # a corrected point moves by x_i A_i . d(k / Z0): at most reach * |d(k / Z0)|
-    reach = float((np.abs(m[1:]).max(axis=1) * model.spread).max())
+    # a corrected point moves by x_i A_i . d(k / Z0): at most reach * |d(k / Z0)|, with
+    # reach bounded by the largest image coordinate times the largest spread
+    reach = float(np.abs(m).max()) * model.max_spread
     half_over_f = 0.5 / f
     kz = [0.0, 0.0, 0.0]  # k / Z0; zero: epsilon = 0, scaled orthography, at first
     it = 0

@@ -41,13 +41,17 @@ def test_record_missing_scenario_is_one_line(tmp_path):
     assert r.returncode == 2 and "scenario not found" in r.stderr
 
 
-def test_off_loopback_the_console_prints_a_session_token():
+@pytest.mark.parametrize("watch", [False, True])
+def test_off_loopback_the_console_prints_a_session_token(watch):
+    import http.client
     import os
+    import re
     import signal
     import time
 
     p = subprocess.Popen(
-        [sys.executable, "-m", "app", "--host", "127.0.0.2", "--port", "0"],
+        [sys.executable, "-m", "app", "--host", "127.0.0.2", "--port", "0"]
+        + (["--watch-token"] if watch else []),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -61,12 +65,24 @@ def test_off_loopback_the_console_prints_a_session_token():
             if not line:
                 break
             lines.append(line)
+        token = [s for s in lines if "session token" in s]
+        assert token, lines
+        secret = token[0].rsplit(":", 1)[1].strip()
+        assert len(secret) >= 12
+        url = re.search(r"open (http://\S+)", "".join(lines))
+        assert url, lines
+        host, port = re.match(r"http://([^:/]+):(\d+)/", url.group(1)).groups()
+        c = http.client.HTTPConnection(host, int(port), timeout=10)
+        c.request("GET", "/")
+        r = c.getresponse()
+        r.read()
+        # watching is open without the flag; with it, the page asks for the token, and
+        # the printed URL carries it
+        assert r.status == (401 if watch else 200)
+        assert url.group(1).endswith(f"?token={secret}") == watch
     finally:
         p.send_signal(signal.SIGTERM)
         p.wait(timeout=30)
-    token = [s for s in lines if "session token" in s]
-    assert token, lines
-    assert len(token[0].rsplit(":", 1)[1].strip()) >= 12
     assert p.returncode == 0
 
 

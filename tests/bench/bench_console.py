@@ -61,7 +61,67 @@ def with_browser() -> tuple[list[float], list[float]]:
         close()
 
 
-def _console_with_pages(n_pages: int, throttle_first: float = 1.0):
+# counts the panorama's image updates reaching the page's main thread (viser's WebSocket
+# lives in a worker; its messages queue here before the scene applies them)
+COUNT_PANORAMAS = """() => {
+  const m = window.__viserMutable;
+  if (!m) return -1;
+  if (window.__panoramas === undefined) {
+    window.__panoramas = 0;
+    const q = m.messageQueue, push = q.push.bind(q);
+    q.push = (...xs) => {
+      for (const x of xs) if (x.name === "/panorama" && x.updates && "_data" in x.updates)
+        window.__panoramas++;
+      return push(...xs);
+    };
+  }
+  return window.__panoramas;
+}"""
+
+RAF_RATE = """(seconds) => new Promise((done) => {
+  let n = 0; const t0 = performance.now();
+  const tick = () => {
+    n++;
+    if (performance.now() - t0 < seconds * 1000) requestAnimationFrame(tick);
+    else done(n / seconds);
+  };
+  requestAnimationFrame(tick);
+})"""
+
+
+def page_rates(n_pages: int, scene_3d: bool = False, seconds: float = 10.0, viewport=(1400, 1000)):
+    """Per page: panorama frames received per second and frames rendered per second, the
+    loop running (a servo drive); the first page looking at the 3D scene if asked."""
+    v, session, ui, pages, close = _console_with_pages(n_pages, viewport=viewport)
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
+    loop.start()
+    try:
+        deadline = time.monotonic() + 30
+        while len(ui.server.get_clients()) < n_pages and time.monotonic() < deadline:
+            time.sleep(0.1)
+        session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
+        if scene_3d:
+            pages[0].get_by_label("3D scene").check(force=True)
+        for p in pages:
+            p.evaluate(COUNT_PANORAMAS)  # installs the counter
+        time.sleep(3.0)  # the pages settle
+        before = [p.evaluate(COUNT_PANORAMAS) for p in pages]
+        t0 = time.monotonic()
+        rendered = [pages[0].evaluate(RAF_RATE, seconds)]  # the others' frames meanwhile
+        rendered += [p.evaluate(RAF_RATE, 2.0) for p in pages[1:]]
+        dt = time.monotonic() - t0
+        received = [
+            (p.evaluate(COUNT_PANORAMAS) - b) / dt for p, b in zip(pages, before, strict=True)
+        ]
+        return received, rendered, ui.frames_shown
+    finally:
+        stop.set()
+        loop.join(timeout=3)
+        close()
+
+
+def _console_with_pages(n_pages: int, throttle_first: float = 1.0, viewport=(1400, 1000)):
     """A realtime console and n Chromium pages (the first one drives); the first page's
     CPU slowed `throttle_first` times through the DevTools protocol when > 1."""
     from playwright.sync_api import sync_playwright
@@ -79,7 +139,7 @@ def _console_with_pages(n_pages: int, throttle_first: float = 1.0):
         "/tmp/omniteleop-bench-profile",
         executable_path=CHROMIUM,
         headless=True,
-        viewport={"width": 1400, "height": 1000},
+        viewport={"width": viewport[0], "height": viewport[1]},
         args=ARGS,
     )
     pages = []
@@ -203,6 +263,20 @@ def main() -> int:
         print(period_row("one page", *loop_under_pages(1, 1.0)))
         print(period_row("one page, its CPU slowed 20x", *loop_under_pages(1, 20.0)))
         print(period_row("four pages, the first slowed 20x", *loop_under_pages(4, 20.0)))
+        print("\n### Panorama frames per second at the pages (the console draws 10 a second)\n")
+        print("| pages | window | panorama updates received / s | frames rendered / s |")
+        print("|---|---|---|---|")
+        for name, n, s3, vp in (
+            ("one page", 1, False, (1400, 1000)),
+            ("one page", 1, False, (960, 640)),
+            ("four pages", 4, False, (1400, 1000)),
+            ("one page on the 3D scene", 1, True, (1400, 1000)),
+        ):
+            rec, ren, _ = page_rates(n, s3, viewport=vp)
+            print(
+                f"| {name} | {vp[0]}x{vp[1]} | {' / '.join(f'{r:.1f}' for r in rec)} |"
+                f" {' / '.join(f'{r:.1f}' for r in ren)} |"
+            )
     return 0
 
 

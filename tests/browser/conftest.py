@@ -32,12 +32,12 @@ BROWSER_DEADMAN_S = 2.0
 
 
 @contextlib.contextmanager
-def running_console(host: str, token: str | None):
+def running_console(host: str, token: str | None, watch_token: bool = False):
     """The loopback vehicle, its session loop and the console, running; stopped after."""
     vehicle = open_vehicle("sim://skid-steer?realtime=1")
     control = ControlGate(BROWSER_DEADMAN_S, token=token)
     session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.5, control=control)
-    ui = OperatorUI(session, host=host, port=0)
+    ui = OperatorUI(session, host=host, port=0, watch_token=watch_token)
     stop = threading.Event()
     loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
     loop.start()
@@ -64,7 +64,7 @@ def open_page(tmp_path):
     contexts = []
     with sync_api.sync_playwright() as p:
 
-        def make(ui, viewport=(1400, 1000)):
+        def make(ui, viewport=(1400, 1000), query="?fixedDpr=1", connects=True):
             ctx = p.chromium.launch_persistent_context(
                 str(tmp_path / f"profile{len(contexts)}"),
                 executable_path=CHROMIUM,
@@ -75,7 +75,9 @@ def open_page(tmp_path):
             contexts.append(ctx)
             before = set(ui.server.get_clients())
             pg = ctx.new_page()
-            pg.goto(ui.url + "?fixedDpr=1")
+            pg.goto(ui.url + query)
+            if not connects:
+                return pg, None
             deadline = time.monotonic() + 30
             while set(ui.server.get_clients()) == before and time.monotonic() < deadline:
                 time.sleep(0.1)

@@ -21,8 +21,12 @@ def wait_for(pred, timeout_s):
 
 def screen_of(ui, client, plane, px, py, box):
     """Page coordinates of an image pixel, through the client's own camera."""
+    return screen_of_point(client, (*plane.point_of(px, py), 0.0), box)
+
+
+def screen_of_point(client, point_scene, box):
+    """Page coordinates of a scene point, through the client's own camera."""
     cam = client.camera
-    x, y = plane.point_of(px, py)
     w, qx, qy, qz = cam.wxyz
     R = np.array(
         [
@@ -31,7 +35,7 @@ def screen_of(ui, client, plane, px, py, box):
             [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
         ]
     )
-    c = R.T @ (np.array([x, y, 0.0]) - np.asarray(cam.position))
+    c = R.T @ (np.asarray(point_scene, np.float64) - np.asarray(cam.position))
     t = math.tan(cam.fov / 2)
     u = (c[0] / c[2] / (t * cam.aspect) + 1) / 2
     v = (c[1] / c[2] / t + 1) / 2
@@ -136,6 +140,14 @@ def _drag_once(page, ui, client, vehicle, poster) -> str:
         if under.startswith("CANVAS") and element_at(page, sx1, sy1).startswith("CANVAS"):
             break
         time.sleep(0.25)
+    gesture = drag_between(page, (sx0, sy0), (sx1, sy1))
+    return f"{under} (gesture after the press: {gesture})"
+
+
+def drag_between(page, start, end, gesture: str | None = "scene-rect-select") -> str:
+    """One slow drag (about 0.5 s, as a hand makes it) from start to end (page px);
+    returns the page's gesture state after the press."""
+    (sx0, sy0), (sx1, sy1) = start, end
     page.mouse.move(sx0, sy0)
     time.sleep(0.05)
     page.mouse.down()
@@ -143,12 +155,12 @@ def _drag_once(page, ui, client, vehicle, poster) -> str:
     # exposes for tests), as a hand pauses before it drags: under load a drag that moves
     # on at once was seen to be ignored whole
     deadline = time.monotonic() + 1.5
-    gesture = "?"
+    seen = "?"
     while time.monotonic() < deadline:
-        gesture = page.evaluate(
+        seen = page.evaluate(
             "() => window.__viserPointer ? window.__viserPointer.getGesture().kind : '?'"
         )
-        if gesture == "scene-rect-select":
+        if gesture is None or seen == gesture:
             break
         time.sleep(0.05)
     for i in range(1, 9):
@@ -157,7 +169,7 @@ def _drag_once(page, ui, client, vehicle, poster) -> str:
         time.sleep(0.04)
     time.sleep(0.05)
     page.mouse.up()
-    return f"{under} (gesture after the press: {gesture})"
+    return seen
 
 
 def designate_poster(ui, vehicle, poster="poster-astronaut") -> None:

@@ -124,3 +124,34 @@ def test_off_loopback_a_page_without_the_token_cannot_drive(remote_console, open
     time.sleep(0.5)
     designate_poster(ui, vehicle)  # the page has control by its token: that was the point
     assert wait_for(lambda: driving(vehicle), 10), session.notices_since(0)
+
+
+@pytest.fixture(scope="module")
+def door_console():
+    """Watching behind the token too (--watch-token), bound off 127.0.0.1."""
+    with running_console("127.0.0.2", token=ControlGate.new_token(), watch_token=True) as c:
+        yield c
+
+
+def test_with_the_watch_token_a_page_without_it_gets_only_the_form(door_console, open_page):
+    vehicle, session, ui = door_console
+    page, _ = open_page(ui, connects=False)
+    time.sleep(2.0)
+    assert not ui.server.get_clients()  # no websocket reached viser: nothing was sent
+    assert "needs its session token" in page.content()
+    assert ui.door.refused >= 1
+    page.locator("input[name=token]").fill("not-the-token")
+    page.get_by_role("button", name="Open the console").click()
+    assert wait_for(lambda: "Wrong token" in page.content(), 10)
+    assert not ui.server.get_clients()
+    page.locator("input[name=token]").fill(ui.token)
+    page.get_by_role("button", name="Open the console").click()
+    assert wait_for(lambda: len(ui.server.get_clients()) == 1, 30)
+    assert "token=" not in page.url  # out of the address bar (and history)
+    client = next(iter(ui.server.get_clients().values()))
+    # watching is not control: the page still unlocks control with the token
+    assert ui.gate.controller is None
+    token_field(page).fill(ui.token)
+    page.get_by_role("button", name="Unlock control").click()
+    assert wait_for(lambda: ui.gate.is_controller(client.client_id), 10)
+    assert stopped(vehicle)

@@ -1,0 +1,91 @@
+"""In Debian's chromium: the 3D scene. A page switches its own camera to it; a click on
+the ground there sets the map goal at that point; a plain drag orbits (it is no longer
+a designation), a shift-drag paints the ground it spans; switching back restores the
+board."""
+
+import math
+
+import numpy as np
+import pytest
+
+from app.intents import SetMode
+from app.world_scene import chase_camera, world_to_scene
+from tests.browser.gestures import (
+    close_notifications,
+    drag_between,
+    scene_box,
+    screen_of_point,
+    wait_for,
+)
+
+pytestmark = pytest.mark.browser
+
+
+def _ahead(pose, forward_m: float, left_m: float) -> np.ndarray:
+    c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+    return np.array([pose.x_m + c * forward_m - s * left_m, pose.y_m + s * forward_m + c * left_m])
+
+
+def _screen(ui, client, page, xy) -> tuple[float, float]:
+    p = world_to_scene(np.array([xy[0], xy[1], ui.world.ground_z_m]))
+    return screen_of_point(client, p, scene_box(page))
+
+
+def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console, open_page):
+    vehicle, session, ui = console
+    assert wait_for(lambda: ui.frames_shown > 5, 30)
+    # a small window: software WebGL fills a 3D scene's large ground planes slowly, and
+    # every Playwright action waits on the page's frames
+    page, client = open_page(ui, viewport=(960, 640))
+    assert wait_for(lambda: ui.gate.is_controller(client.client_id), 10)
+    session.inbox.put(SetMode("map"))
+    assert wait_for(lambda: session.mode == "map" and ui._nav is not None, 10)
+    assert wait_for(lambda: ui._nav.occupancy is not None, 10)
+    close_notifications(page)
+    board_home = np.asarray(client.camera.position).copy()
+    page.get_by_label("3D scene").check(force=True)
+    assert wait_for(lambda: client.client_id in ui._in_3d, 10)
+    eye, _ = chase_camera(ui._nav.pose)
+    assert wait_for(lambda: np.allclose(client.camera.position, eye, atol=1e-3), 10)
+
+    # a click on the ground: the goal lands where the pixel looks (a few mm per pixel here)
+    pose = ui._nav.pose
+    goal = _ahead(pose, 4.0, 1.0)
+    page.mouse.click(*_screen(ui, client, page, goal))
+    assert wait_for(lambda: session.map_mode.goal_xy_m is not None, 10), session.notices_since(0)
+    assert np.hypot(*(session.map_mode.goal_xy_m - goal)) < 0.05
+    assert wait_for(lambda: not vehicle.sim.last_command.is_zero, 10)
+    session.emergency_stop("test")  # (the E-STOP's own tests are in test_control.py)
+    assert wait_for(lambda: vehicle.sim.last_command.is_zero, 2)
+
+    # shift-drag paints the rectangle its corners span on the ground
+    ui.paint_select.value = "keep-out"
+    a, b = _ahead(pose, 3.0, -1.5), _ahead(pose, 5.0, -0.5)
+    grid = session.map_mode.grid
+    before = int(grid.keep_out.sum())
+    for _ in range(3):  # under load the page can miss a press (see drag_poster)
+        page.keyboard.down("Shift")
+        drag_between(page, _screen(ui, client, page, a), _screen(ui, client, page, b))
+        page.keyboard.up("Shift")
+        if wait_for(lambda: grid.keep_out.sum() > before, 5):
+            break
+    # the ground under both ends of the drag is painted, and little else: the screen
+    # rectangle's other two corners land off the [a, b] box (perspective), within 0.5 m
+    assert grid.keep_out[grid.spec.cell_of(a)] and grid.keep_out[grid.spec.cell_of(b)]
+    centres = np.array([grid.spec.centre_of(tuple(c)) for c in np.argwhere(grid.keep_out)])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    assert np.all(centres >= lo - 0.5) and np.all(centres <= hi + 0.5)
+
+    # a plain drag orbits: the camera moves and is not sent back to the board
+    before_cam = np.asarray(client.camera.position).copy()
+    box = scene_box(page)
+    mid = (box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.6)
+    drag_between(page, mid, (mid[0] + 150, mid[1]), gesture=None)
+    assert wait_for(
+        lambda: np.linalg.norm(np.asarray(client.camera.position) - before_cam) > 0.1, 5
+    )
+    assert np.linalg.norm(np.asarray(client.camera.position) - board_home) > 1000
+
+    page.get_by_label("3D scene").uncheck(force=True)
+    assert wait_for(lambda: np.allclose(client.camera.position, board_home, atol=1e-3), 10)
+    assert ui.errors == 0, ui.last_error
