@@ -192,6 +192,7 @@ class OperatorUI:
         self._nav = None  # the NavView drawn last, for map clicks
         self._drawn_stamp = math.nan  # the frame the operator sees, for ground clicks
         self._drawn_mode = "servo"
+        self._rate_mark, self._fps = (math.nan, 0), 0.0  # (stamp, index) for the frame rate
         self.status = s.gui.add_markdown("starting…")
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
@@ -676,13 +677,16 @@ class OperatorUI:
             f"**{snap.mode_status}** · mode {snap.mode} · tracker:"
             f" {track.status if track else '—'}",
             f"speed {t.forward_m_s if t else 0:.2f} m/s (cmd {snap.command.forward_m_s:.2f},"
-            f" limit {snap.speed_limit_m_s:.2f}) · yaw rate cmd"
-            f" {snap.command.yaw_rate_rad_s:.2f} rad/s",
+            f" limit {snap.speed_limit_m_s:.2f}) · yaw rate {t.yaw_rate_rad_s if t else 0:.2f}"
+            f" rad/s (cmd {snap.command.yaw_rate_rad_s:.2f})",
+            f"camera {self._frame_rate(snap):.1f} frames/s · loop cycle"
+            f" {snap.cycle_s * 1e3:.1f} ms",
         ]
         if track is not None:
+            w, h = track.template_size_px
             lines.append(
                 f"residual {track.residual:.2f} · correlation {track.correlation:.2f} ·"
-                f" tracker {track.time_s * 1000:.1f} ms"
+                f" template {w:.0f}×{h:.0f} px · tracker {track.time_s * 1000:.1f} ms"
             )
         if t is not None:
             lines.append(
@@ -707,6 +711,17 @@ class OperatorUI:
             self._tell(n)
         if self.errors:
             self.status.content += f"  \nUI errors: {self.errors} (last: {self.last_error})"
+
+    def _frame_rate(self, snap: Snapshot) -> float:
+        """The camera's frames per second, from frame indices and stamps over about 1 s."""
+        t, i = snap.frame.stamp_s, snap.frame.index
+        t0, i0 = self._rate_mark
+        if math.isnan(t0) or t < t0:  # the first draw, or a replay seeking back
+            self._rate_mark = (t, i)
+        elif t - t0 >= 1.0:
+            self._fps = (i - i0) / (t - t0)
+            self._rate_mark = (t, i)
+        return self._fps
 
     def stop(self) -> None:
         self._stop.set()
