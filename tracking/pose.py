@@ -115,16 +115,6 @@ def reprojection_rms(R, t, object_points, image_points, focal_px) -> float:
     return _reprojection(np.asarray(R, float), np.asarray(t, float), M, m, float(focal_px))[2]
 
 
-def nearest_rotation(R: np.ndarray) -> np.ndarray:
-    """The proper rotation closest to R (Frobenius), by SVD."""
-    U, _, Vt = np.linalg.svd(R)
-    (a, b, c), (d, e, g), (h, i, k) = R.tolist()
-    # det(U Vt) has the sign of det(R) (the singular values are positive)
-    if a * (e * k - g * i) - b * (d * k - g * h) + c * (d * i - e * h) < 0:
-        U[:, 2] = -U[:, 2]
-    return U @ Vt
-
-
 def _unit_cross(a: list[float], b: list[float]) -> list[float]:
     """Unit 3-vector a x b, on Python floats: numpy's per-call cost dominates at this size."""
     a0, a1, a2 = a

@@ -12,7 +12,6 @@ from tracking.frames import rotation_from_rpy
 from tracking.pose import (
     PoseError,
     homogeneous,
-    nearest_rotation,
     posit,
     posit_coplanar,
     position_and_rpy,
@@ -105,12 +104,6 @@ def test_coplanar_gives_both_poses_best_first():
         best = solve_pose(P, p, 500.0)
         hits += np.allclose(best.R, R, atol=1e-6) and np.allclose(best.t, t, atol=1e-6)
     assert hits == 30
-
-
-def test_nearest_rotation_is_proper():
-    rng = np.random.default_rng(0)
-    R = nearest_rotation(rng.normal(size=(3, 3)))
-    assert np.allclose(R @ R.T, np.eye(3)) and np.linalg.det(R) == pytest.approx(1.0)
 
 
 def test_transform_chain_round_trip():
