@@ -407,11 +407,7 @@ class OperatorUI:
             self.session.stop_driving("the last operator page closed")
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        # pointer gestures are the page's own: the 3D scene gives the plain drag back to
-        # the camera (orbit) and paints with shift-drag. Registered first: after the
-        # token field and its button, a watcher's page was seen never to take a drag
-        client.scene.on_rect_select()(self._on_rect)
-        client.scene.on_click()(self._on_click)
+        self._arm_pointer(client)
         self._roles[client.client_id] = client.gui.add_markdown("")
         take = client.gui.add_button("Take control")
         take.on_click(lambda _: self.take_control(client))
@@ -426,15 +422,36 @@ class OperatorUI:
         board = hold_camera(client, self.layout.fit_distance, lambda: cid not in self._in_3d)
         toggle = client.gui.add_checkbox("3D scene", False)
         toggle.on_update(lambda _: self.show_3d(client, bool(toggle.value), board))
+        armed = []
+
+        def first_camera(_) -> None:  # the page is up: its gestures again (see _arm_pointer)
+            if not armed:
+                armed.append(True)
+                self._arm_pointer(client)
+
+        client.camera.on_update(first_camera)
+
+    def _arm_pointer(self, client) -> None:
+        """(Re)register this page's gestures: the board's drag designates, the 3D scene's
+        plain drag is the camera's (orbit) and its shift-drag paints. The page forgets
+        page-scoped gestures when it connects (viser's clearFilters); one registered before
+        its connect handler ran was seen lost, so this runs again on its first camera."""
+        s = client.scene
+        s.remove_click_callback("all")
+        s.remove_rect_select_callback("all")
+        s.on_click()(self._on_click)
+        if client.client_id in self._in_3d:
+            s.on_rect_select(modifier="shift")(self._on_rect_3d)
+        else:
+            s.on_rect_select()(self._on_rect)
 
     def show_3d(self, client, on: bool, board) -> None:
         """Point this page's camera at the 3D scene (behind the vehicle) or back at the board."""
         cid = client.client_id
-        client.scene.remove_rect_select_callback("all")
         if on:
             self._in_3d.add(cid)
             self._ground_due = True
-            client.scene.on_rect_select(modifier="shift")(self._on_rect_3d)
+            self._arm_pointer(client)
             eye, target = chase_camera(self._nav.pose if self._nav is not None else Pose())
             with client.atomic():
                 client.camera.position, client.camera.look_at = eye, target
@@ -442,7 +459,7 @@ class OperatorUI:
             client.add_notification("omniteleop", HELP["3d"], auto_close_seconds=6.0)
         else:
             self._in_3d.discard(cid)
-            client.scene.on_rect_select()(self._on_rect)
+            self._arm_pointer(client)
             board(client.camera)
 
     def _on_rect(self, event) -> None:

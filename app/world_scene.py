@@ -16,7 +16,6 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from app.map_view import grid_rgb
 from app.session import NavView
 from tracking.frames import Pose
 from tracking.omnicam import VirtualView
@@ -28,7 +27,8 @@ WORLD_UP_SCENE = SCENE_FROM_WORLD @ np.array([0.0, 0.0, 1.0])
 MAX_CLICK_RANGE_M = 200.0  # a ground click further than this from the camera is refused
 BEARING_LENGTH_M = 10.0
 CHASE_BACK_M, CHASE_UP_M = 5.0, 4.0
-GRID_SIDE_M = 30.0  # the ground grid drawn when there is no map
+GRID_SIDE_M = 30.0  # the ground grid's side, 1 m lines, centred under the vehicle
+CELL_COLOURS = {"occupied": (25, 25, 25), "risk": (255, 150, 0), "keep-out": (220, 40, 40)}
 
 
 def world_to_scene(points_m: np.ndarray) -> np.ndarray:
@@ -67,6 +67,41 @@ def _wxyz(rotation: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(rotation).wxyz
 
 
+def _grid_lines(side_m: float) -> np.ndarray:
+    """(N, 2, 3) segments of a square grid, 1 m apart, side_m across, centred at 0."""
+    h = side_m / 2
+    ticks = np.arange(-h, h + 1e-9, 1.0)
+    along_x = [((-h, t, 0.0), (h, t, 0.0)) for t in ticks]
+    along_y = [((t, -h, 0.0), (t, h, 0.0)) for t in ticks]
+    return np.array(along_x + along_y, np.float32)
+
+
+def _box_edges(dims, z_centre_m: float) -> np.ndarray:
+    """(12, 2, 3) edges of a box of dims (x, y, z) m centred at (0, 0, z_centre_m)."""
+    hx, hy, hz = (d / 2 for d in dims)
+    c = np.array([(x, y, z) for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
+    pairs = [(i, j) for i in range(8) for j in range(i + 1, 8) if bin(i ^ j).count("1") == 1]
+    return (np.array([(c[i], c[j]) for i, j in pairs]) + (0, 0, z_centre_m)).astype(np.float32)
+
+
+def _arrow(length_m: float, z_m: float) -> np.ndarray:
+    """(3, 2, 3) an arrow along +x from the origin, at height z_m."""
+    tip = np.array([length_m, 0.0, z_m])
+    return np.array(
+        [((0, 0, z_m), tip), (tip, tip + (-0.12, 0.08, 0)), (tip, tip + (-0.12, -0.08, 0))],
+        np.float32,
+    )
+
+
+def _ring_and_pole(radius_m: float, height_m: float, n: int = 24) -> np.ndarray:
+    """(n + 1, 2, 3) a ring on the ground around the origin and a pole up its centre."""
+    a = np.linspace(0, 2 * math.pi, n + 1)
+    ring = np.column_stack([radius_m * np.cos(a), radius_m * np.sin(a), np.zeros(n + 1)])
+    segs = np.stack([ring[:-1], ring[1:]], axis=1)
+    pole = np.array([[(0, 0, 0), (0, 0, height_m)]])
+    return np.concatenate([segs, pole]).astype(np.float32)
+
+
 def _segments(points_xy: np.ndarray, z_m: float) -> np.ndarray:
     """(N, 2) polyline -> (N-1, 2, 3) segments at height z_m."""
     p = np.column_stack([points_xy, np.full(len(points_xy), z_m)])
@@ -85,49 +120,43 @@ class WorldScene:
             wxyz=_wxyz(SCENE_FROM_WORLD),
             position=WORLD_ORIGIN_SCENE,
         )
-        # the board has no lights (its images need none); the solids here do
-        scene.add_light_ambient("/world/ambient", intensity=0.6)
-        scene.add_light_directional("/world/sun", intensity=1.5, position=(3.0, -2.0, 10.0))
-        self.grid = scene.add_grid(
+        # lines and points only, unlit: a software-rendering browser fills a large ground
+        # plane (an image or viser's grid shader) slowly (about 10 -> 4 frames/s), and
+        # compiling its first lit material (a box, a sphere) froze a page for 10-12 s
+        self.grid = scene.add_line_segments(
             "/world/grid",
-            width=GRID_SIDE_M,
-            height=GRID_SIDE_M,
-            plane="xy",
-            cell_size=1.0,
-            section_size=5.0,
+            _grid_lines(GRID_SIDE_M),
+            (200, 200, 200),
+            thickness=1.0,
+            thickness_units="screen",
         )
-        self.map = None
-        self._map_key: tuple = ()
+        self.cells = None  # the map's occupied, risk and keep-out cells, as squares
+        self._cells_key: tuple = ()
         self.vehicle = scene.add_frame("/world/vehicle", show_axes=False)
         if air:
             dims, drop = (0.45, 0.45, 0.1), 0.0
         else:  # the body sits on its wheels, camera_height_m under the camera
             dims, drop = (0.5, 0.4, 0.25), camera_height_m - 0.05 - 0.125
-        scene.add_box(
-            "/world/vehicle/body", color=(60, 90, 160), dimensions=dims, position=(0, 0, -drop)
+        lines = dict(thickness=3.0, thickness_units="screen")
+        scene.add_line_segments(
+            "/world/vehicle/body", _box_edges(dims, -drop), (60, 90, 160), **lines
         )
-        scene.add_box(  # the front, so heading reads at a glance
-            "/world/vehicle/nose",
-            color=(250, 200, 40),
-            dimensions=(0.08, dims[1] * 0.8, dims[2] * 0.6),
-            position=(dims[0] / 2, 0, -drop),
+        scene.add_line_segments(  # an arrow forward, so heading reads at a glance
+            "/world/vehicle/heading", _arrow(dims[0] / 2 + 0.3, -drop), (250, 170, 0), **lines
         )
         self.frustum = scene.add_camera_frustum(
             "/world/vehicle/view", fov=1.0, aspect=1.5, scale=0.5, color=(80, 160, 255)
         )
         self.bearing = scene.add_line_segments(
-            "/world/vehicle/bearing",
-            np.zeros((1, 2, 3)),
-            (0, 200, 0),
-            thickness=3.0,
-            thickness_units="screen",
-            visible=False,
+            "/world/vehicle/bearing", np.zeros((1, 2, 3)), (0, 200, 0), visible=False, **lines
         )
-        self.goal = scene.add_icosphere(
-            "/world/goal", radius=0.2, color=(0, 120, 255), visible=False
+        self.goal = scene.add_line_segments(  # a ring on the ground and a pole
+            "/world/goal", _ring_and_pole(0.3, 1.0), (0, 120, 255), visible=False, **lines
         )
         self._polylines: dict[str, tuple] = {}  # what each polyline was last sent as
-        self._waypoints: dict[int, object] = {}
+        self.waypoints = None  # the waypoints' points, numbered by labels
+        self.waypoint_numbers: tuple[int, ...] = ()
+        self._waypoints_key: tuple = ()
         self.ground_z_m = 0.0
 
     def draw_pose(self, nav: NavView, view: VirtualView | None, ground_z_m: float) -> None:
@@ -150,39 +179,53 @@ class WorldScene:
     def draw_ground(self, nav: NavView) -> None:
         """The heavier part, a few times a second: map, trail, path, goal, waypoints."""
         gz = self.ground_z_m
-        if nav.occupancy is not None:
-            rows, cols = nav.occupancy.shape
-            res = nav.grid_resolution_m
-            w, h = cols * res, rows * res
-            centre = (nav.grid_origin_m[0] + w / 2, nav.grid_origin_m[1] + h / 2, gz + 0.005)
-            if self.map is None or self._map_key != (w, h, centre):
-                self.map = self.scene.add_image(
-                    "/world/map",
-                    grid_rgb(nav),
-                    w,
-                    h,
-                    format="png",
-                    position=centre,
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
-                self._map_key = (w, h, centre)
-            else:
-                self.map.image = grid_rgb(nav)
-        elif self.map is not None:
-            self.map.remove()
-            self.map, self._map_key = None, ()
-        # the grid only where there is no map: each large plane costs a software-rendering
-        # browser about half its frame rate (measured: 6 -> 2.7 frames/s)
-        self.grid.visible = self.map is None
-        if self.map is None:
-            self.grid.position = (nav.pose.x_m, nav.pose.y_m, gz)
+        self.grid.position = (round(nav.pose.x_m), round(nav.pose.y_m), gz)
+        self._draw_cells(nav, gz)
         self._polyline("trail", nav.trail_xy_m, gz + 0.02, (150, 60, 200))
         self._polyline("path", nav.path_xy_m, gz + 0.03, (0, 170, 0))
         if nav.goal_xy_m is not None:
-            self.goal.position = (*np.asarray(nav.goal_xy_m, float).reshape(2), gz + 0.2)
+            self.goal.position = (*np.asarray(nav.goal_xy_m, float).reshape(2), gz + 0.02)
         self.goal.visible = nav.goal_xy_m is not None
         self._draw_waypoints(nav, gz)
+
+    def _draw_cells(self, nav: NavView, gz: float) -> None:
+        """The map's cells that matter on the ground: occupied, risk and keep-out."""
+        if nav.occupancy is None:
+            if self.cells is not None:
+                self.cells.remove()
+                self.cells, self._cells_key = None, ()
+            return
+        kinds = {
+            "occupied": nav.occupancy > 0.5,
+            "risk": (nav.risk > 0) & ~nav.keep_out,
+            "keep-out": nav.keep_out,
+        }
+        rows, cols, colours = [], [], []
+        for kind, mask in kinds.items():
+            r, c = np.nonzero(mask)
+            rows.append(r)
+            cols.append(c)
+            colours.append(np.tile(np.array(CELL_COLOURS[kind], np.uint8), (len(r), 1)))
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        key = (len(r), hash(r.tobytes()), hash(c.tobytes()), gz)
+        if key == self._cells_key:
+            return
+        self._cells_key = key
+        res = nav.grid_resolution_m
+        x = nav.grid_origin_m[0] + (c + 0.5) * res
+        y = nav.grid_origin_m[1] + (r + 0.5) * res
+        pts = np.column_stack([x, y, np.full(len(x), gz + 0.02)]).astype(np.float32)
+        if len(pts) == 0:
+            pts = np.zeros((1, 3), np.float32)  # viser wants a point; an invisible one
+        self.cells = self.scene.add_point_cloud(
+            "/world/cells",
+            pts,
+            np.concatenate(colours) if len(r) else np.zeros((1, 3), np.uint8),
+            point_size=res,
+            point_shape="square",
+            precision="float32",
+            visible=len(r) > 0,
+        )
 
     def _polyline(self, name: str, xy_m: np.ndarray, z_m: float, colour) -> None:
         """Re-sent only when it changed (its last point and its length)."""
@@ -199,16 +242,26 @@ class WorldScene:
         )
 
     def _draw_waypoints(self, nav: NavView, gz: float) -> None:
-        shown = {w.number for w in nav.waypoints}
-        for n in set(self._waypoints) - shown:
-            self._waypoints.pop(n).remove()
-        for w in nav.waypoints:
-            p = (*np.asarray(w.xy_m, float).reshape(2), gz + 0.15)
-            if w.number in self._waypoints:
-                self._waypoints[w.number].position = p
-                continue
-            name = f"/world/waypoints/{w.number}"
-            self._waypoints[w.number] = self.scene.add_icosphere(
-                name, radius=0.12, color=(30, 90, 255), position=p
+        key = tuple((w.number, *np.round(w.xy_m, 3)) for w in nav.waypoints) + (gz,)
+        if key == self._waypoints_key:
+            return
+        self._waypoints_key = key
+        self.scene.remove_by_name("/world/waypoints")
+        self.waypoints, self.waypoint_numbers = None, ()
+        if not nav.waypoints:
+            return
+        xy = np.array([w.xy_m for w in nav.waypoints], np.float64).reshape(-1, 2)
+        pts = np.column_stack([xy, np.full(len(xy), gz + 0.15)]).astype(np.float32)
+        self.waypoint_numbers = tuple(w.number for w in nav.waypoints)
+        self.waypoints = self.scene.add_point_cloud(
+            "/world/waypoints",
+            pts,
+            (30, 90, 255),
+            point_size=0.25,
+            point_shape="circle",
+            precision="float32",
+        )
+        for w, p in zip(nav.waypoints, pts, strict=True):
+            self.scene.add_label(
+                f"/world/waypoints/{w.number}", str(w.number), position=p + (0.0, 0.0, 0.3)
             )
-            self.scene.add_label(f"{name}/number", str(w.number), position=(0.0, 0.0, 0.3))

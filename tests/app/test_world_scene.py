@@ -100,21 +100,25 @@ def test_the_scene_draws_the_vehicle_map_goal_and_waypoints_where_the_nav_view_s
         )
         assert w.bearing.visible and w.frustum.visible and w.goal.visible
         assert np.allclose(w.goal.position[:2], (5.0, 1.0))
-        # the map lies on the ground over the grid's extent, one texel per cell, rows along +y
-        assert w.map is not None and not w.grid.visible
-        assert np.allclose(w.map.position, (-3.0 + 3.0, -2.0 + 2.0, 0.005))
-        assert (w.map.render_width, w.map.render_height) == (6.0, 4.0)
-        assert w.map.image.shape[:2] == (40, 60)
-        assert w.map.image[10, 25].max() < 50 and w.map.image[30, 25].min() > 200
-        assert sorted(w._waypoints) == [1, 2]
+        # the map's occupied cells lie on the ground at their cell centres (rows along +y)
+        assert w.cells is not None and w.cells.visible
+        pts = np.asarray(w.cells.points, float)
+        assert len(pts) == 20
+        assert np.allclose(sorted(set(np.round(pts[:, 1], 3))), (-0.95, -0.85))  # rows 10, 11
+        assert np.isclose(pts[:, 0].min(), -3.0 + 20.5 * 0.1)
+        assert np.isclose(pts[:, 0].max(), -3.0 + 29.5 * 0.1)
+        assert np.all(np.asarray(w.cells.colors) < 50)
+        assert np.allclose(w.grid.position[:2], (1.0, 2.0))  # the grid under the vehicle
+        assert w.waypoint_numbers == (1, 2)
+        assert np.allclose(np.asarray(w.waypoints.points)[:, :2], [(3, 1), (4, 2)])
         # a waypoint reached is gone from the scene; a new one appears
         nav2 = _nav(pose, [_waypoint(2, (4, 2)), _waypoint(3, (6, 0))], occupancy=False)
         nav2 = NavView(**{**nav2.__dict__, "bearing_rad": None})
         w.draw_pose(nav2, None, 0.0)
         w.draw_ground(nav2)
-        assert sorted(w._waypoints) == [2, 3]
+        assert w.waypoint_numbers == (2, 3)
+        assert np.allclose(np.asarray(w.waypoints.points)[:, :2], [(4, 2), (6, 0)])
         assert not w.bearing.visible and not w.frustum.visible and not w.goal.visible
-        assert w.map is None and w.grid.visible  # no map: the grid under the vehicle
-        assert np.allclose(w.grid.position[:2], (1.0, 2.0))
+        assert w.cells is None  # no map, no cells
     finally:
         server.stop()

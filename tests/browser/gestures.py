@@ -42,6 +42,26 @@ def screen_of_point(client, point_scene, box):
     return box["x"] + u * box["width"], box["y"] + v * box["height"]
 
 
+def rendered(page) -> None:
+    """Wait until the page has drawn two more frames: after a change of view, a software-
+    rendering page can stall for seconds (its first frames compile shaders), and input
+    arriving meanwhile can be dropped."""
+    page.evaluate(
+        "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(1))))"
+    )
+
+
+def hand_click(page, x: float, y: float) -> None:
+    """A click as a hand makes it: onto the point, a pause, press, a tenth of a second,
+    release. viser's pointer handling can drop a press and release that arrive together
+    on a loaded page."""
+    page.mouse.move(x, y)
+    time.sleep(0.1)
+    page.mouse.down()
+    time.sleep(0.1)
+    page.mouse.up()
+
+
 def close_notifications(page) -> None:
     close = page.locator(".mantine-Notification-closeButton")
     for i in range(close.count()):

@@ -13,6 +13,8 @@ from app.world_scene import chase_camera, world_to_scene
 from tests.browser.gestures import (
     close_notifications,
     drag_between,
+    hand_click,
+    rendered,
     scene_box,
     screen_of_point,
     wait_for,
@@ -26,6 +28,18 @@ def _ahead(pose, forward_m: float, left_m: float) -> np.ndarray:
     return np.array([pose.x_m + c * forward_m - s * left_m, pose.y_m + s * forward_m + c * left_m])
 
 
+def _set_3d(page, ui, client, on: bool) -> None:
+    """Tick or untick the page's 3D box until the console sees it (a loaded page can drop
+    a click, as below)."""
+    box = page.get_by_label("3D scene")
+    for _ in range(3):
+        if box.is_checked() != on:
+            box.click(force=True)
+        if wait_for(lambda: (client.client_id in ui._in_3d) == on, 5):
+            return
+    raise AssertionError(f"the 3D box never turned {'on' if on else 'off'}")
+
+
 def _screen(ui, client, page, xy) -> tuple[float, float]:
     p = world_to_scene(np.array([xy[0], xy[1], ui.world.ground_z_m]))
     return screen_of_point(client, p, scene_box(page))
@@ -36,22 +50,25 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     assert wait_for(lambda: ui.frames_shown > 5, 30)
     # a small window: software WebGL fills a 3D scene's large ground planes slowly, and
     # every Playwright action waits on the page's frames
-    page, client = open_page(ui, viewport=(960, 640))
+    page, client = open_page(ui, viewport=(960, 1000))
     assert wait_for(lambda: ui.gate.is_controller(client.client_id), 10)
     session.inbox.put(SetMode("map"))
     assert wait_for(lambda: session.mode == "map" and ui._nav is not None, 10)
     assert wait_for(lambda: ui._nav.occupancy is not None, 10)
     close_notifications(page)
     board_home = np.asarray(client.camera.position).copy()
-    page.get_by_label("3D scene").check(force=True)
-    assert wait_for(lambda: client.client_id in ui._in_3d, 10)
+    stamp = client.camera.update_timestamp
+    _set_3d(page, ui, client, True)
     eye, _ = chase_camera(ui._nav.pose)
+    # the page's own report of its camera, not the server's record of the request
+    assert wait_for(lambda: client.camera.update_timestamp != stamp, 20)
     assert wait_for(lambda: np.allclose(client.camera.position, eye, atol=1e-3), 10)
+    rendered(page)  # its first 3D frames (shaders compiled) are drawn before the click
 
     # a click on the ground: the goal lands where the pixel looks (a few mm per pixel here)
     pose = ui._nav.pose
     goal = _ahead(pose, 4.0, 1.0)
-    page.mouse.click(*_screen(ui, client, page, goal))
+    hand_click(page, *_screen(ui, client, page, goal))
     assert wait_for(lambda: session.map_mode.goal_xy_m is not None, 10), session.notices_since(0)
     assert np.hypot(*(session.map_mode.goal_xy_m - goal)) < 0.05
     assert wait_for(lambda: not vehicle.sim.last_command.is_zero, 10)
@@ -86,6 +103,6 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     )
     assert np.linalg.norm(np.asarray(client.camera.position) - board_home) > 1000
 
-    page.get_by_label("3D scene").uncheck(force=True)
+    _set_3d(page, ui, client, False)
     assert wait_for(lambda: np.allclose(client.camera.position, board_home, atol=1e-3), 10)
     assert ui.errors == 0, ui.last_error
