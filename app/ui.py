@@ -60,6 +60,7 @@ PLOT_S = 30.0  # seconds shown in the live plots
 PLOT_HZ = 2.0  # how often the plots are sent to the pages
 RAW_PX = 360  # the raw camera image's larger side on the page
 MAP_EVERY = 5  # the map goes to the pages every this many draws (it changes slowly)
+STATUS_ORDER = 1e9  # the panel's last element
 HELP = {
     "servo": "Drag a box around a target on the panorama or the view to drive to it.",
     "waypoints": "Click the ground on the panorama or the view (or the map) to add waypoints;"
@@ -193,7 +194,9 @@ class OperatorUI:
         self._drawn_stamp = math.nan  # the frame the operator sees, for ground clicks
         self._drawn_mode = "servo"
         self._rate_mark, self._fps = (math.nan, 0), 0.0  # (stamp, index) for the frame rate
-        self.status = s.gui.add_markdown("starting…")
+        # the status changes height as it speaks; last in the panel, it moves nothing the
+        # operator aims at (E-STOP stays first, where it was last seen)
+        self.status = s.gui.add_markdown("starting…", order=STATUS_ORDER)
         self.estop = s.gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP)
         self.resume = s.gui.add_button("Resume (release E-STOP)", color="green")
         self.cancel = s.gui.add_button("Cancel target")
