@@ -48,7 +48,7 @@ from app.intents import (
 from app.map_view import MAP_PX, map_pixel_to_xy, render_map
 from app.session import Session, Snapshot
 from app.token_door import TokenDoor
-from app.world_scene import WorldScene, chase_camera, ground_hit
+from app.world_scene import WORLD_UP_SCENE, WorldScene, chase_camera, ground_hit
 from drivers.errors import ConfigError
 from tracking.frames import Pose
 from tracking.omnicam import Panorama, ViewLUT, VirtualView, direction_to_ray, ray_to_direction
@@ -76,6 +76,17 @@ STATE_COLOURS = {
     "wide search": (255, 120, 0),
     "lost": (255, 40, 40),
 }
+
+
+def _corner_rays(event) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Scene rays (origin, direction) through a rectangle drag's corners (TL, TR, BR, BL),
+    rebuilt from the page's own camera."""
+    cam = event.client.camera
+    (u0, v0), (u1, v1) = event.screen_min, event.screen_max
+    return [
+        screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v)
+        for u, v in ((u0, v0), (u1, v0), (u1, v1), (u0, v1))
+    ]
 
 
 @dataclass(frozen=True)
@@ -458,7 +469,7 @@ class OperatorUI:
             eye, target = chase_camera(self._nav.pose if self._nav is not None else Pose())
             with client.atomic():
                 client.camera.position, client.camera.look_at = eye, target
-                client.camera.up_direction = (0.0, -1.0, 0.0)
+                client.camera.up_direction = WORLD_UP_SCENE
             client.add_notification("omniteleop", HELP["3d"], auto_close_seconds=6.0)
         else:
             self._in_3d.discard(cid)
@@ -474,20 +485,9 @@ class OperatorUI:
                 auto_close_seconds=4.0,
             )
             return
-        cam = event.client.camera
-        pts = []
-        for u, v in (
-            event.screen_min,
-            (event.screen_max[0], event.screen_min[1]),
-            event.screen_max,
-            (event.screen_min[0], event.screen_max[1]),
-        ):
-            o, d = screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v)
-            p = plane_point(o, d)
-            if p is None:
-                return
-            pts.append(p)
-        self.designate_plane_box(np.array(pts))
+        pts = [plane_point(o, d) for o, d in _corner_rays(event)]
+        if all(p is not None for p in pts):
+            self.designate_plane_box(np.array(pts))
 
     def _on_mode(self, event) -> None:
         if event.client is None:
@@ -519,22 +519,10 @@ class OperatorUI:
         """A shift-drag in the 3D scene paints the ground rectangle its corners span."""
         if not self.gate.is_controller(event.client.client_id):
             return
-        cam = event.client.camera
-        pts = []
-        for u, v in (
-            event.screen_min,
-            event.screen_max,
-            (event.screen_min[0], event.screen_max[1]),
-            (event.screen_max[0], event.screen_min[1]),
-        ):
-            xy = ground_hit(
-                *screen_ray(cam.wxyz, cam.position, cam.fov, cam.aspect, u, v),
-                self.world.ground_z_m,
-            )
-            if xy is None:
-                self._tell("drag ignored: all its corners must lie on the ground")
-                return
-            pts.append(xy)
+        pts = [ground_hit(o, d, self.world.ground_z_m) for o, d in _corner_rays(event)]
+        if any(p is None for p in pts):
+            self._tell("drag ignored: all its corners must lie on the ground")
+            return
         pts = np.array(pts)
         self._paint_area(pts.min(axis=0), pts.max(axis=0))
 

@@ -113,8 +113,7 @@ class WorldScene:
 
     def __init__(self, scene: viser.SceneApi, air: bool, camera_height_m: float) -> None:
         self.scene = scene
-        self.air = air
-        self.root = scene.add_frame(
+        scene.add_frame(
             "/world",
             show_axes=False,
             wxyz=_wxyz(SCENE_FROM_WORLD),
@@ -158,6 +157,7 @@ class WorldScene:
         self.waypoint_numbers: tuple[int, ...] = ()
         self._waypoints_key: tuple = ()
         self.ground_z_m = 0.0
+        self._view: VirtualView | None = None
 
     def draw_pose(self, nav: NavView, view: VirtualView | None, ground_z_m: float) -> None:
         """The cheap part, every draw: the vehicle, its view's frustum, the bearing ray."""
@@ -165,7 +165,8 @@ class WorldScene:
         self.ground_z_m = ground_z_m
         self.vehicle.position = v.position_m
         self.vehicle.wxyz = _wxyz(v.rotation)
-        if view is not None:
+        if view is not None and view != self._view:  # it changes on a view transfer only
+            self._view = view
             self.frustum.fov = 2 * math.atan((view.height - 1) / 2 / view.f)
             self.frustum.aspect = (view.width - 1) / (view.height - 1)
             self.frustum.wxyz = _wxyz(view.rotation.T)
