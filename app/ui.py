@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import warnings
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -61,6 +62,9 @@ PLOT_HZ = 2.0  # how often the plots are sent to the pages
 RAW_PX = 360  # the raw camera image's larger side on the page
 MAP_EVERY = 5  # the map goes to the pages every this many draws (it changes slowly)
 STATUS_ORDER = 1e9  # the panel's last element
+# a page that closes while a heartbeat ping is queued for it: viser warns, the ping times
+# out, and the missing beat is the deadman's business
+warnings.filterwarnings("ignore", message="Queued a .* on a closed connection")
 HELP = {
     "servo": "Drag a box around a target on the panorama or the view to drive to it.",
     "waypoints": "Click the ground on the panorama or the view (or the map) to add waypoints;"

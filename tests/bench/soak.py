@@ -7,6 +7,7 @@ are missed (the checks tests/app/test_soak.py runs for two minutes)."""
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
@@ -94,8 +95,11 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--json", type=Path, help="also write the figures here (for the tests)")
     args = ap.parse_args(argv)
     r = soak(args.minutes * 60)
+    if args.json is not None:
+        args.json.write_text(json.dumps(r))
     print(
         "\n| run | memory growth after warm-up | cycles / camera frames |"
         " frame-to-command p50 | max (sampled once a second) | records dropped | UI errors |"

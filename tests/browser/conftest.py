@@ -64,7 +64,7 @@ def open_page(tmp_path):
     contexts = []
     with sync_api.sync_playwright() as p:
 
-        def make(ui, viewport=(1400, 1000), query="?fixedDpr=1", connects=True):
+        def make(ui, viewport=(1024, 720), query="?fixedDpr=1", connects=True):
             ctx = p.chromium.launch_persistent_context(
                 str(tmp_path / f"profile{len(contexts)}"),
                 executable_path=CHROMIUM,

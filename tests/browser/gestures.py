@@ -63,22 +63,29 @@ def hand_click(page, x: float, y: float) -> None:
 
 
 def close_notifications(page) -> None:
-    close = page.locator(".mantine-Notification-closeButton")
-    for i in range(close.count()):
-        try:
-            close.nth(i).click(timeout=1000)
-        except Exception:  # it closed by itself meanwhile
-            pass
+    """Close every notification on the page, in one round trip: on a software-rendering
+    page each Playwright action waits seconds for the busy main thread, and a click on a
+    notification that closes by itself meanwhile waits out its timeout."""
+    page.evaluate(
+        "() => document.querySelectorAll('.mantine-Notification-closeButton')"
+        ".forEach(b => b.click())"
+    )
 
 
 def scene_box(page) -> dict:
     """The bounding box of the 3D scene's canvas: the largest canvas on the page (the
-    page has others, some 0 x 0, in no fixed order)."""
-    best = None
-    for c in page.locator("canvas").all():
-        b = c.bounding_box()
-        if b and (best is None or b["width"] * b["height"] > best["width"] * best["height"]):
-            best = b
+    page has others, some 0 x 0, in no fixed order); measured in one round trip."""
+    best = page.evaluate(
+        """() => {
+          let best = null;
+          for (const c of document.querySelectorAll("canvas")) {
+            const r = c.getBoundingClientRect();
+            if (!best || r.width * r.height > best.width * best.height)
+              best = {x: r.x, y: r.y, width: r.width, height: r.height};
+          }
+          return best;
+        }"""
+    )
     assert best is not None and best["width"] > 100, "no scene canvas"
     return best
 
@@ -138,7 +145,10 @@ def drag_poster(page, ui, client, vehicle, poster="poster-astronaut") -> None:
             return
         # the page ignored the press (no pointer capture): seen under load on a page still
         # loading, and once on a page whose gesture state had stuck; a window blur is
-        # viser's own reset of that state
+        # viser's own reset of that state. Once (in CI) no press reached the page at all,
+        # five times over, its moves did: a button left down by an earlier action, which
+        # a release clears
+        page.mouse.up()
         page.evaluate("window.dispatchEvent(new Event('blur'))")
     raise AssertionError(
         f"five drags never reached the server; under the pointer, and the page's pointer"
@@ -183,8 +193,8 @@ def drag_between(page, start, end, gesture: str | None = "scene-rect-select") ->
         if gesture is None or seen == gesture:
             break
         time.sleep(0.05)
-    for i in range(1, 9):
-        f = i / 8
+    for i in range(1, 5):
+        f = i / 4
         page.mouse.move(sx0 + f * (sx1 - sx0), sy0 + f * (sy1 - sy0))
         time.sleep(0.04)
     time.sleep(0.05)

@@ -30,7 +30,7 @@ def stopped(vehicle):
 def test_a_watcher_cannot_drive_until_it_takes_control(console, open_page):
     vehicle, session, ui = console
     page_a, client_a = open_page(ui)
-    page_b, client_b = open_page(ui, viewport=(1100, 800))
+    page_b, client_b = open_page(ui, viewport=(900, 680))
     assert ui.gate.is_controller(client_a.client_id)
     assert wait_for(lambda: ui.frames_shown > 3, 30)
     time.sleep(1.0)
@@ -57,7 +57,7 @@ def test_a_watcher_cannot_drive_until_it_takes_control(console, open_page):
     # the space bar, from the watcher's page (the drag was tested above: designate here)
     designate_poster(ui, vehicle)
     assert wait_for(lambda: driving(vehicle), 10), session.mode_status
-    page_a.mouse.click(300, 950)  # focus the page (not a button: space would press it)
+    page_a.mouse.click(300, 690)  # focus the page (not a button: space would press it)
     page_a.keyboard.press("Space")
     assert wait_for(lambda: session.estopped and stopped(vehicle), 1.0)
     page_b.get_by_role("button", name="Resume (release E-STOP)").click()
