@@ -8,8 +8,8 @@ grey image, with sub-pixel edges, and their labels (which model corner is which)
 3. Labels: a convex solid seen from anywhere shows one of a few silhouettes (its
    "aspects": cyclic sequences of model corners). Every aspect with as many corners as
    the polygon, at every cyclic shift, is solved by POSIT; a labelling is kept only if
-   the pose it gives reproduces the same silhouette, and the one with the smallest
-   reprojection error wins.
+   the pose it gives reproduces the same silhouette; the best few are refined, and the
+   one with the smallest refined reprojection error wins.
 
 Image pixels: x right, y down, origin at the top-left pixel's centre. Poses and the
 focal length are as in tracking/pose.py (points relative to the principal point).
@@ -288,6 +288,21 @@ def _hypotheses(aspect: tuple[int, ...], k: int):
                 yield np.array(aspect[s:] + aspect[:s]), idx
 
 
+REFINED_CANDIDATES = 8  # labellings refined before one is chosen (the best unrefined fits)
+
+
+def _explains(pose, P, labels, focal_px, prior, centre) -> bool:
+    """Whether a pose puts the whole solid in front, fits the prior, and shows the
+    labelled corners on its silhouette in the detected order."""
+    Xc = P @ pose.R.T + pose.t
+    if np.any(Xc[:, 2] <= 0):
+        return False
+    if prior is not None and not prior.admits(pose.R, pose.t, centre):
+        return False
+    seq = _hull_sequence(focal_px * Xc[:, :2] / Xc[:, 2:3], flat=0.0)
+    return seq is not None and _in_cyclic_order(labels, seq)
+
+
 def label_corners(
     corners_px: np.ndarray,
     object_points: np.ndarray,
@@ -310,30 +325,30 @@ def label_corners(
     if len(order) != len(c):
         raise CornersNotFound("the corners do not form a convex polygon")
     rel, c = rel[order], c[order]
-    best = None
+    candidates = []
     for aspect in silhouette_aspects(P, prior):
         for labels, used in _hypotheses(aspect, len(rel)):
-            pts = rel[used]
             try:
-                pose = solve_pose(P[labels], pts, focal_px, refine_pose=False)
+                pose = solve_pose(P[labels], rel[used], focal_px, refine_pose=False)
             except PoseError:
                 continue
-            if best is not None and pose.reprojection_rms_px >= best[0].reprojection_rms_px:
-                continue
-            Xc = P @ pose.R.T + pose.t
-            if np.any(Xc[:, 2] <= 0):
-                continue
-            if prior is not None and not prior.admits(pose.R, pose.t, centre):
-                continue
-            seq = _hull_sequence(focal_px * Xc[:, :2] / Xc[:, 2:3], flat=0.0)
-            if seq is None or not _in_cyclic_order(labels, seq):
-                continue
+            if _explains(pose, P, labels, focal_px, prior, centre):
+                candidates.append((pose.reprojection_rms_px, pose, labels, used))
+    # the labels are judged by the refined fit: unrefined, a face seen head-on (coplanar
+    # POSIT, slow to converge there) was seen to fit worse than a wrong labelling of
+    # the same four corners by non-coplanar POSIT, and lose to it
+    candidates.sort(key=lambda cand: cand[0])
+    best = None
+    for _, pose, labels, used in candidates[:REFINED_CANDIDATES]:
+        pose = refine(pose, P[labels], rel[used], focal_px)
+        if (best is None or pose.reprojection_rms_px < best[0].reprojection_rms_px) and _explains(
+            pose, P, labels, focal_px, prior, centre
+        ):
             best = (pose, labels, used)
     if best is None:
         raise CornersNotFound(f"no view of the model shows these {len(c)} corners")
     pose, labels, used = best
     c, rel = c[used], rel[used]
-    pose = refine(pose, P[labels], rel, focal_px)
     # a corner the silhouette got wrong (a face seen edge-on, ground texture at the base)
     # spoils the others' fit: while five or more remain, leave out the one whose absence
     # fits the rest far better

@@ -118,8 +118,8 @@ def _rt(pose):
 
 def noise_sweep(trials: int, rng) -> list[str]:
     lines = [
-        "| points | method | sigma (px) | mean rot err (deg) | median pos err (cm) | gross failures (> 10 deg or > 10 cm) | solve failed |",
-        "|---|---|---|---|---|---|---|",
+        "| points | method | sigma (px) | mean rot err (deg) | mean pos err (cm) | median pos err (cm) | gross failures (> 10 deg or > 10 cm) | solve failed |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     # the top face in a plane frame: origin at the top-front-left corner, x along the front,
     # y back into the box, z up (right-handed): box point = (x, 0.3, -y)
@@ -145,8 +145,12 @@ def noise_sweep(trials: int, rng) -> list[str]:
                     rot.append(er)
                     pos.append(ep)
                     gross += er > 10 or ep > 10
+                # a solver that failed on every view has no errors to average
+                mean_rot = f"{np.mean(rot):.3f}" if rot else "–"
+                mean_pos = f"{np.mean(pos):.3g}" if pos else "–"  # a wild solve shows
+                median_pos = f"{np.median(pos):.2f}" if pos else "–"
                 lines.append(
-                    f"| {label} | {name} | {sigma} | {np.mean(rot):.3f} | {np.median(pos):.2f}"
+                    f"| {label} | {name} | {sigma} | {mean_rot} | {mean_pos} | {median_pos}"
                     f" | {gross / trials:.1%} | {failed / trials:.1%} |"
                 )
     return lines
@@ -163,17 +167,20 @@ def speed(rng) -> list[str]:
         R, t = random_view(rng)
         p = project(R, t, P) + rng.normal(0, 0.5, (n, 2))
 
-        def med(fn, k=300):
-            ts = []
-            for _ in range(k):
+        # the three solvers timed in turn, round after round, so that whatever else the
+        # machine is doing falls on all of them alike and the ratios hold
+        fns = (
+            lambda P=P, p=p: posit(P, p, F_PX),
+            lambda P=P, p=p: refine(posit(P, p, F_PX), P, p, F_PX),
+            lambda P=P, p=p: cv2.solvePnP(P, p, K, None, flags=cv2.SOLVEPNP_SQPNP),
+        )
+        times: list[list[float]] = [[], [], []]
+        for _ in range(1000):
+            for fn, ts in zip(fns, times, strict=True):
                 t0 = time.perf_counter()
                 fn()
                 ts.append(time.perf_counter() - t0)
-            return statistics.median(ts) * 1e6
-
-        a = med(lambda P=P, p=p: posit(P, p, F_PX))
-        b = med(lambda P=P, p=p: refine(posit(P, p, F_PX), P, p, F_PX))
-        c = med(lambda P=P, p=p: cv2.solvePnP(P, p, K, None, flags=cv2.SOLVEPNP_SQPNP))
+        a, b, c = (statistics.median(ts) * 1e6 for ts in times)
         lines.append(f"| {n} | {a:.0f} | {b:.0f} | {c:.0f} | {a / c:.2f} | {b / c:.2f} |")
     return lines
 

@@ -94,3 +94,18 @@ def test_no_box_is_a_clear_error():
     star = np.array([[0, 0], [100, 0], [50, 10], [100, 100], [0, 100.0]])  # not convex
     with pytest.raises(CornersNotFound):
         label_corners(star, BOX, F, C)
+
+
+def test_a_front_face_seen_head_on_is_labelled_as_the_front_face():
+    """Four silhouette corners detected on a render of the POSIT lab's box seen straight
+    on (the top face hidden): the front face's corners. Unrefined, coplanar POSIT fitted
+    them worse (6 px rms) than non-coplanar POSIT fitted a wrong labelling with a back
+    corner (2.8 px), which won; compared refined, the right one wins."""
+    from tracking.box_target import load_box_target
+
+    target = load_box_target("posit_box")
+    corners = np.array([[373.04, 340.0], [200.78, 340.01], [201.75, 442.8], [373.78, 446.01]])
+    det = label_corners(corners, target.corners_m, 500.0, (319.5, 239.5), target.prior)
+    front = target.corners_m[:, 2] == 0.0  # the box frame's z = 0 is the front face
+    assert sorted(det.labels.tolist()) == sorted(np.flatnonzero(front).tolist())
+    assert det.pose.reprojection_rms_px < 0.5
