@@ -2,7 +2,6 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +62,6 @@ class SoakProcess:
             stdout=self._log,
             stderr=subprocess.STDOUT,
         )
-        self.started = time.monotonic()
 
     def result(self) -> dict:
         """Wait for the soak to end; its figures (raises with its output if it crashed)."""
