@@ -17,7 +17,10 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 7. a rejected frame keeps the prediction; after `recover_for_s` without success the
    tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
-   its size changes by more than SRmax (either way) or its shape drifts too far.
+   its size changes by more than SRmax (either way) or its shape drifts too far;
+9. at each re-cut and every DRIFT_EVERY frames, once the box has grown, the first
+   template is aligned over the whole designated box to take out the drift in shape
+   that the re-cuts carry (Matthews, Ishikawa & Baker's template-update correction).
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ from tracking.omnicam import (
 )
 
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
+DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
+DRIFT_CORRECTION_MAX = 0.15  # of the box's size: the largest drift correction kept
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,7 @@ class TrackerParams:
     max_aspect_change: float = 0.3
     suppress_blooming: bool = True
     predict: bool = True
+    correct_drift: bool = True  # align the first template over the grown box now and then
     aligner: str = "ic"  # "ic": inverse compositional (ours); "ecc": cv2.findTransformECC
 
 
@@ -159,6 +165,9 @@ class TemplateTracker:
         image = self._debloomed(image, None, self._window_rect(2))
         roi, origin = self._roi(image, pad=2)
         self._cut_template(_lowpass(roi, scale), origin)
+        self._first = (self.T, self.sdT, self.H_inv)  # for drift correction (re-cuts)
+        self.drift_corrections = 0
+        self._since_drift = 0
         self.first_size = self._designated_size()
         self.size_history = [SizeEvent(stamp_s, *self.first_size, "start")]
         self._last_good_s = stamp_s
@@ -263,7 +272,11 @@ class TemplateTracker:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
-            self._maybe_recut(raw, origin, stamp_s)
+            if not self._maybe_recut(raw, origin, stamp_s, image):
+                self._since_drift += 1
+                if self._since_drift >= DRIFT_EVERY:
+                    self._since_drift = 0
+                    self._correct_drift(image)
         else:
             self.A, self.b = A0, b0
             self.kf.miss()
@@ -325,12 +338,15 @@ class TemplateTracker:
 
     def _error(self, roi, origin, nx, ny) -> np.ndarray | None:
         """Variance-normalised warped image minus template; None if the patch is flat."""
-        warped = self._sample(roi, origin, nx, ny)
+        return self._normalised(self._sample(roi, origin, nx, ny), self.T)
+
+    @staticmethod
+    def _normalised(warped: np.ndarray, T: np.ndarray) -> np.ndarray | None:
         mean, std = cv2.meanStdDev(warped)
         std = float(std[0, 0])
         if std < 1e-6:
             return None
-        return (warped - np.float32(mean[0, 0])) * np.float32(1.0 / std) - self.T
+        return (warped - np.float32(mean[0, 0])) * np.float32(1.0 / std) - T
 
     def _sane(self) -> bool:
         (a, b), (c, d) = self.A.tolist()
@@ -345,7 +361,9 @@ class TemplateTracker:
         c = self.designated_corners()
         return float(np.linalg.norm(c[1] - c[0])), float(np.linalg.norm(c[3] - c[0]))
 
-    def _maybe_recut(self, roi: np.ndarray, origin: np.ndarray, stamp_s: float) -> None:
+    def _maybe_recut(
+        self, roi: np.ndarray, origin: np.ndarray, stamp_s: float, image: np.ndarray
+    ) -> bool:
         """Re-cut at the reference size, same centre, when size or shape drifted too far."""
         p = self.params
         sx = float(np.linalg.norm(self.A[:, 0]))
@@ -367,7 +385,7 @@ class TemplateTracker:
             ):
                 event = "shape"
         if event is None:
-            return
+            return False
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
         try:
@@ -375,14 +393,63 @@ class TemplateTracker:
         except ValueError:
             self.A = A_old  # keep the old template rather than a blank one
             self.cut_size = (sx, sy)
-            return
+            return False
         # carry the designated box with the recent trend of the warp, not this frame's
         # estimate alone: a re-cut fires when the estimate first crosses the threshold,
         # which favours frames whose noise points up, and the bias would add up cut by cut
         self.D = np.linalg.inv(self.A) @ self._smoothed(A_old, stamp_s) @ self.D
         self._a_hist = []
         self.recuts += 1
+        self._correct_drift(image)
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
+        return True
+
+    def _correct_drift(self, image: np.ndarray) -> None:
+        """Align the first template over the whole designated box, from where the re-cuts
+        carried it, and keep the corrected shape when the first template still matches
+        (the drift correction of Matthews, Ishikawa & Baker's template update): each
+        re-cut carries the box on one estimate, and their small errors of scale add up
+        at the corners of a box that has grown far beyond the template. Only on a grown
+        box (the image then holds the first template's detail) wholly in the view."""
+        p = self.params
+        A, b = self.A @ self.D, self.b
+        scale = math.sqrt(abs(np.linalg.det(A)))
+        if not p.correct_drift or scale < self.ref_scale * (1.0 + p.max_growth):
+            return
+        hx, hy = self.half + 2
+        c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) @ A.T + b
+        view = self.lut.view
+        x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
+        x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
+        if x0 < 0 or y0 < 0 or x1 > view.width or y1 > view.height:
+            return
+        rect = (x0, y0, x1, y1)
+        raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
+        roi = _lowpass(raw, scale)
+        T0, sdT0, H0_inv = self._first
+        nx, ny = self.n
+        A_fit, b_fit = A, b
+        e = None
+        for _ in range(p.affine_iterations):
+            e = self._normalised(self._sample_warp(roi, origin, A_fit, b_fit, nx, ny), T0)
+            if e is None:
+                return
+            dp = H0_inv @ (sdT0 @ e.reshape(-1))
+            A_fit, b_fit = _compose_inverse(A_fit, b_fit, dp)
+            if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
+                break
+        e = self._normalised(self._sample_warp(roi, origin, A_fit, b_fit, nx, ny), T0)
+        if e is None or float(np.mean(e * e)) > p.max_residual:
+            return
+        # a modest correction of shape, centre where the tracker has it; a larger one is
+        # the first template matching something else
+        change = np.linalg.inv(A) @ A_fit - np.eye(2)
+        if np.abs(change).max() > DRIFT_CORRECTION_MAX or np.linalg.norm(
+            np.linalg.solve(A, b_fit - b)
+        ) > DRIFT_CORRECTION_MAX * max(self.n):
+            return
+        self.D = np.linalg.inv(self.A) @ A_fit
+        self.drift_corrections += 1
 
     def _smoothed(self, A_now: np.ndarray, stamp_s: float) -> np.ndarray:
         """The warp's linear part at stamp_s from a line fitted to the recent frames."""
@@ -471,9 +538,14 @@ class TemplateTracker:
 
     def _sample(self, roi: np.ndarray, origin: np.ndarray, nx: int, ny: int) -> np.ndarray:
         """roi sampled on an nx x ny grid of template coordinates centred on the warp."""
+        return self._sample_warp(roi, origin, self.A, self.b, nx, ny)
+
+    @staticmethod
+    def _sample_warp(roi, origin, A, b, nx: int, ny: int) -> np.ndarray:
+        """roi sampled on an nx x ny grid centred on the warp (A, b), view pixels."""
         off = np.array([(nx - 1) / 2.0, (ny - 1) / 2.0])
-        t = self.b - origin - self.A @ off
-        M = np.hstack([self.A, t[:, None]])
+        t = b - origin - A @ off
+        M = np.hstack([A, t[:, None]])
         return cv2.warpAffine(
             roi,
             M,

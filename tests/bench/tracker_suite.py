@@ -3,8 +3,8 @@
     python -m tests.bench.tracker_suite [--out out/suite] [--fresh] [--no-peers]
 
 Records each scenario (once; --fresh to redo) into the shared sequence format, runs our
-tracker with the app's defaults, the same pipeline with cv2.findTransformECC as the
-aligner, and (in .venv-peers, the contrib build) CSRT, KCF and MIL on the panorama.
+tracker with the app's defaults (and again without its drift correction), the same
+pipeline with cv2.findTransformECC as the aligner, and (in .venv-peers, the contrib build) CSRT, KCF and MIL on the panorama.
 Prints Markdown tables; scores as shared/specs/omni-sequence.md defines them.
 """
 
@@ -34,6 +34,7 @@ SCENARIOS = [
     "curb_drop",
 ]
 PEERS = ["CSRT", "KCF", "MIL"]
+NO_DRIFT = "ours, no drift correction"
 PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
 
 
@@ -59,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         r = {
             "ours": score_rows(seq, run_tracker(seq)),
             "ECC": score_rows(seq, run_tracker(seq, TrackerParams(aligner="ecc"))),
+            # what the drift correction of the designated box is worth (an ablation)
+            NO_DRIFT: score_rows(seq, run_tracker(seq, TrackerParams(correct_drift=False))),
         }
         if not a.no_peers and PEER_PYTHON.exists():
             peer_out = out / "_peers" / name
@@ -73,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                     r[p] = score_rows(seq, list(csv.DictReader(f)))
         results[name] = r
         print(f"evaluated {name}", file=sys.stderr)
-    cols = ["ours", "ECC"] + [p for p in PEERS if p in next(iter(results.values()))]
+    cols = ["ours", NO_DRIFT, "ECC"] + [p for p in PEERS if p in next(iter(results.values()))]
     print("Success at 1.5 deg / AUC 0-5 deg (higher is better)\n")
     print("| scenario | " + " | ".join(cols) + " | AUC ours / best OpenCV peer |")
     print("|---" * (len(cols) + 2) + "|")

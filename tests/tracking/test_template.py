@@ -253,3 +253,29 @@ def test_kalman_bootstrap_does_not_count_the_vehicles_turn_twice():
         assert pred == pytest.approx(0.3 - w * t, abs=1e-3)
         f.update(0.3 - w * t, 0.0)
     assert f.rates_rad_s[0] == pytest.approx(0.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("correct", [True, False])
+def test_drift_of_the_designated_box_is_corrected_on_the_first_template(correct):
+    """A box grown 1.6 times (a re-cut on the way) whose carried shape has drifted by 8 %:
+    aligning the first template over the whole box brings its corners back within a
+    fraction of a pixel; without the correction the drift stays."""
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False, correct_drift=correct))
+    box = (135.0, 85.0, 30.0, 30.0)
+    t.start(img, lut, box)
+    c = np.array([150.0, 100.0])
+    grown = warp_about(img, np.eye(2) * 1.6, c, np.zeros(2))
+    for k, s in enumerate([1.15, 1.3, 1.45, 1.6]):
+        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
+    assert st.status == TRACKING and t.recuts >= 1
+    t.D = t.D @ np.diag([1.08, 0.95])  # the drift re-cuts can add up to
+    for k in range(6):
+        st = t.update(grown, 10.0 + k)
+    x, y, w, h = box
+    expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
+    err = np.abs(st.corners_view_px - expected).max()
+    if correct:
+        assert err < 0.3 and t.drift_corrections >= 1
+    else:
+        assert err > 1.0 and t.drift_corrections == 0
