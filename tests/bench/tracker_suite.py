@@ -4,7 +4,8 @@
 
 Records each scenario (once; --fresh to redo) into the shared sequence format, runs our
 tracker with the app's defaults (and again without its drift correction), the same
-pipeline with cv2.findTransformECC as the aligner, and (in .venv-peers, the contrib build) CSRT, KCF and MIL on the panorama.
+pipeline with cv2.findTransformECC as the aligner, and (in .venv-peers, the contrib
+build) CSRT, KCF and MIL on the panorama.
 Prints Markdown tables; scores as shared/specs/omni-sequence.md defines them.
 """
 
