@@ -165,7 +165,8 @@ class TemplateTracker:
         image = self._debloomed(image, None, self._window_rect(2))
         roi, origin = self._roi(image, pad=2)
         self._cut_template(_lowpass(roi, scale), origin)
-        self._first = (self.T, self.sdT, self.H_inv)  # for drift correction (re-cuts)
+        self._first = self._first_template_homography_sd()  # for drift correction
+        self.P = np.eye(3)  # projective part of the designated box, first-template units
         self.drift_corrections = 0
         self._since_drift = 0
         self.first_size = self._designated_size()
@@ -195,12 +196,36 @@ class TemplateTracker:
         Hm = sd.T @ sd
         if core.std() < 2.0 or np.linalg.cond(Hm) > 1e10:
             raise ValueError("template has too little texture to track")
+        self._gxy = (gx, gy)
         self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
         self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
         self.sd = sd
         self.sdT = np.ascontiguousarray(sd.T)
         self.H_inv = np.linalg.inv(Hm)
         self.cut_size = (float(np.linalg.norm(self.A[:, 0])), float(np.linalg.norm(self.A[:, 1])))
+
+    def _first_template_homography_sd(self):
+        """The first template, its steepest-descent images and inverse Hessian for a
+        homography of its own coordinates (normalised by s0, the larger half side)."""
+        gx, gy = self._gxy
+        xs, ys = self._grid()
+        s0 = float(max(self.half))
+        x, y = xs / s0, ys / s0
+        sd = s0 * np.stack(
+            [
+                gx * x,
+                gx * y,
+                gx,
+                gy * x,
+                gy * y,
+                gy,
+                -(gx * x + gy * y) * x,
+                -(gx * x + gy * y) * y,
+            ],
+            axis=-1,
+        ).reshape(-1, 8)
+        Hm = sd.T @ sd
+        return self.T, np.ascontiguousarray(sd.T), np.linalg.pinv(Hm), s0
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
         nx, ny = self.n
@@ -409,15 +434,22 @@ class TemplateTracker:
         carried it, and keep the corrected shape when the first template still matches
         (the drift correction of Matthews, Ishikawa & Baker's template update): each
         re-cut carries the box on one estimate, and their small errors of scale add up
-        at the corners of a box that has grown far beyond the template. Only on a grown
-        box (the image then holds the first template's detail) wholly in the view."""
+        at the corners of a box that has grown far beyond the template. The correction
+        is a homography of the first template's coordinates (P), so that a box seen
+        obliquely, no longer a parallelogram, is followed too. Only on a grown box (the
+        image then holds the first template's detail) wholly in the view."""
         p = self.params
-        A, b = self.A @ self.D, self.b
-        scale = math.sqrt(abs(np.linalg.det(A)))
+        AD = self.A @ self.D
+        scale = math.sqrt(abs(np.linalg.det(AD)))
         if not p.correct_drift or scale < self.ref_scale * (1.0 + p.max_growth):
             return
-        hx, hy = self.half + 2
-        c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) @ A.T + b
+        T0, sdT0, H0_inv, s0 = self._first
+        aff = np.eye(3)
+        aff[:2, :2], aff[:2, 2] = AD, self.b
+        S, S_inv = np.diag([s0, s0, 1.0]), np.diag([1.0 / s0, 1.0 / s0, 1.0])
+        hx, hy = self.half
+        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        c = apply_homography(aff @ S @ self.P @ S_inv, box * (1 + 4 / max(hx, hy)))
         view = self.lut.view
         x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
         x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
@@ -426,30 +458,50 @@ class TemplateTracker:
         rect = (x0, y0, x1, y1)
         raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
         roi = _lowpass(raw, scale)
-        T0, sdT0, H0_inv = self._first
         nx, ny = self.n
-        A_fit, b_fit = A, b
-        e = None
+        P = self.P.copy()
         for _ in range(p.affine_iterations):
-            e = self._normalised(self._sample_warp(roi, origin, A_fit, b_fit, nx, ny), T0)
+            e = self._normalised(self._sample_h(roi, origin, aff @ S @ P @ S_inv, nx, ny), T0)
             if e is None:
                 return
             dp = H0_inv @ (sdT0 @ e.reshape(-1))
-            A_fit, b_fit = _compose_inverse(A_fit, b_fit, dp)
-            if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
+            step = np.array(
+                [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1]]
+            )
+            P = P @ np.linalg.inv(step)
+            P /= P[2, 2]
+            if np.abs(dp).max() < 1e-4:
                 break
-        e = self._normalised(self._sample_warp(roi, origin, A_fit, b_fit, nx, ny), T0)
+        e = self._normalised(self._sample_h(roi, origin, aff @ S @ P @ S_inv, nx, ny), T0)
         if e is None or float(np.mean(e * e)) > p.max_residual:
             return
-        # a modest correction of shape, centre where the tracker has it; a larger one is
-        # the first template matching something else
-        change = np.linalg.inv(A) @ A_fit - np.eye(2)
-        if np.abs(change).max() > DRIFT_CORRECTION_MAX or np.linalg.norm(
-            np.linalg.solve(A, b_fit - b)
-        ) > DRIFT_CORRECTION_MAX * max(self.n):
+        # a modest correction (corners moved by under DRIFT_CORRECTION_MAX of the box's
+        # size); a larger one is the first template matching something else
+        before = apply_homography(aff @ S @ self.P @ S_inv, box)
+        after = apply_homography(aff @ S @ P @ S_inv, box)
+        size = float(np.linalg.norm(before[2] - before[0]))
+        if not np.all(np.isfinite(after)) or np.abs(after - before).max() > (
+            DRIFT_CORRECTION_MAX * size
+        ):
             return
-        self.D = np.linalg.inv(self.A) @ A_fit
+        self.P = P
         self.drift_corrections += 1
+
+    @staticmethod
+    def _sample_h(roi, origin, M, nx: int, ny: int) -> np.ndarray:
+        """roi sampled on an nx x ny grid of centred template coordinates mapped to view
+        pixels by the homography M."""
+        to_roi = np.array([[1.0, 0.0, -origin[0]], [0.0, 1.0, -origin[1]], [0.0, 0.0, 1.0]])
+        from_grid = np.array(
+            [[1.0, 0.0, -(nx - 1) / 2.0], [0.0, 1.0, -(ny - 1) / 2.0], [0, 0, 1.0]]
+        )
+        return cv2.warpPerspective(
+            roi,
+            to_roi @ M @ from_grid,
+            (nx, ny),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
 
     def _smoothed(self, A_now: np.ndarray, stamp_s: float) -> np.ndarray:
         """The warp's linear part at stamp_s from a line fitted to the recent frames."""
@@ -470,8 +522,16 @@ class TemplateTracker:
     def designated_corners(self) -> np.ndarray:
         """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
         hx, hy = self.half
-        c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        c = apply_homography(
+            self._P_samples(), np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        )
         return c @ (self.A @ self.D).T + self.b
+
+    def _P_samples(self) -> np.ndarray:
+        """P in first-template sample coordinates (S P S^-1)."""
+        s0 = self._first[3]
+        S = np.diag([s0, s0, 1.0])
+        return S @ self.P @ np.diag([1 / s0, 1 / s0, 1.0])
 
     def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
         """A search radius set in view pixels, in template samples."""

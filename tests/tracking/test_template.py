@@ -258,8 +258,8 @@ def test_kalman_bootstrap_does_not_count_the_vehicles_turn_twice():
 @pytest.mark.parametrize("correct", [True, False])
 def test_drift_of_the_designated_box_is_corrected_on_the_first_template(correct):
     """A box grown 1.6 times (a re-cut on the way) whose carried shape has drifted by 8 %:
-    aligning the first template over the whole box brings its corners back within a
-    fraction of a pixel; without the correction the drift stays."""
+    aligning the first template over the whole box brings its corners back within half
+    a pixel; without the correction the drift stays."""
     img = scene()
     t, lut = tracker(TrackerParams(predict=False, correct_drift=correct))
     box = (135.0, 85.0, 30.0, 30.0)
@@ -276,6 +276,36 @@ def test_drift_of_the_designated_box_is_corrected_on_the_first_template(correct)
     expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
     err = np.abs(st.corners_view_px - expected).max()
     if correct:
-        assert err < 0.3 and t.drift_corrections >= 1
+        assert err < 0.5 and t.drift_corrections >= 1
     else:
         assert err > 1.0 and t.drift_corrections == 0
+
+
+def test_a_grown_box_seen_obliquely_is_followed_by_the_correction():
+    """The target grows 1.6 times and turns away (a keystone: no affine map makes it):
+    the corrected box's corners follow the homography within half a pixel; the affine
+    track alone misses them by more."""
+    img = scene()
+    c = np.array([150.0, 100.0])
+    box = (135.0, 85.0, 30.0, 30.0)
+    x, y, w, h = box
+    corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+
+    def seen(s, k):
+        """The scene scaled by s about c, with a perspective term k along x."""
+        Hm = np.array([[s, 0, 0], [0, s, 0], [k, 0, 1.0]])
+        T = np.array([[1, 0, c[0]], [0, 1, c[1]], [0, 0, 1.0]])
+        return T @ Hm @ np.linalg.inv(T)
+
+    errors = {}
+    for correct in (True, False):
+        t, lut = tracker(TrackerParams(predict=False, correct_drift=correct))
+        t.start(img, lut, box)
+        steps = [(1.15, 0.001), (1.3, 0.002), (1.45, 0.003), (1.6, 0.004)] + [(1.6, 0.004)] * 6
+        for i, (s, k) in enumerate(steps):
+            M = seen(s, k)
+            st = t.update(cv2.warpPerspective(img, M, (W, H), flags=cv2.INTER_CUBIC), 1.0 + i)
+            assert st.status == TRACKING
+        p = np.c_[corners, np.ones(4)] @ seen(1.6, 0.004).T
+        errors[correct] = np.abs(st.corners_view_px - p[:, :2] / p[:, 2:]).max()
+    assert errors[True] < 0.5 < errors[False], errors
