@@ -19,8 +19,11 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 8. the template is re-cut at its reference size, centred on the designated point, when
    its size changes by more than SRmax (either way) or its shape drifts too far;
 9. at each re-cut and every DRIFT_EVERY frames, once the box has grown, the first
-   template is aligned over the whole designated box to take out the drift in shape
-   that the re-cuts carry (Matthews, Ishikawa & Baker's template-update correction).
+   template is aligned over the whole designated box by a homography of its own
+   coordinates (P), which takes out the drift in shape that the re-cuts carry and
+   follows a box seen obliquely (Matthews, Ishikawa & Baker's template-update
+   correction). The designated box is then W(A D S P S^-1 x): the tracked affine warp,
+   the re-cuts' D, and P in the first template's coordinates normalised by S.
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ from tracking.omnicam import (
 
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
 DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
-DRIFT_CORRECTION_MAX = 0.15  # of the box's size: the largest drift correction kept
+DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
 
 
 @dataclass(frozen=True)
