@@ -169,7 +169,7 @@ class TemplateTracker:
         roi, origin = self._roi(image, pad=2)
         self._cut_template(_lowpass(roi, scale), origin)
         self._first = self._first_template_homography_sd()  # for drift correction
-        self.P = np.eye(3)  # projective part of the designated box, first-template units
+        self._set_P(np.eye(3))  # projective part of the designated box (drift correction)
         self.drift_corrections = 0
         self._since_drift = 0
         self.first_size = self._designated_size()
@@ -487,7 +487,7 @@ class TemplateTracker:
             DRIFT_CORRECTION_MAX * size
         ):
             return
-        self.P = P
+        self._set_P(P)
         self.drift_corrections += 1
 
     @staticmethod
@@ -524,17 +524,18 @@ class TemplateTracker:
 
     def designated_corners(self) -> np.ndarray:
         """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
-        hx, hy = self.half
-        c = apply_homography(
-            self._P_samples(), np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        )
-        return c @ (self.A @ self.D).T + self.b
+        return self._box_first @ (self.A @ self.D).T + self.b
 
-    def _P_samples(self) -> np.ndarray:
-        """P in first-template sample coordinates (S P S^-1)."""
+    def _set_P(self, P: np.ndarray) -> None:
+        """The projective part of the designated box, and the box's corners through it in
+        first-template samples (made once per correction, not per cycle)."""
         s0 = self._first[3]
-        S = np.diag([s0, s0, 1.0])
-        return S @ self.P @ np.diag([1 / s0, 1 / s0, 1.0])
+        hx, hy = self.half
+        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        self.P = P
+        self._box_first = apply_homography(
+            np.diag([s0, s0, 1.0]) @ P @ np.diag([1 / s0, 1 / s0, 1.0]), box
+        )
 
     def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
         """A search radius set in view pixels, in template samples."""
