@@ -451,8 +451,8 @@ class TemplateTracker:
         aff[:2, :2], aff[:2, 2] = AD, self.b
         S, S_inv = np.diag([s0, s0, 1.0]), np.diag([1.0 / s0, 1.0 / s0, 1.0])
         hx, hy = self.half
-        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        c = apply_homography(aff @ S @ self.P @ S_inv, box * (1 + 4 / max(hx, hy)))
+        pad = 1 + 4 / max(hx, hy)  # about 4 samples
+        c = apply_homography(aff @ S @ self.P @ S_inv, _centred_corners(hx * pad, hy * pad))
         view = self.lut.view
         x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
         x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
@@ -480,8 +480,8 @@ class TemplateTracker:
             return
         # a modest correction (corners moved by under DRIFT_CORRECTION_MAX of the box's
         # size); a larger one is the first template matching something else
-        before = apply_homography(aff @ S @ self.P @ S_inv, box)
-        after = apply_homography(aff @ S @ P @ S_inv, box)
+        before = self.designated_corners()
+        after = apply_homography(aff @ S @ P @ S_inv, _centred_corners(hx, hy))
         size = float(np.linalg.norm(before[2] - before[0]))
         if not np.all(np.isfinite(after)) or np.abs(after - before).max() > (
             DRIFT_CORRECTION_MAX * size
@@ -518,9 +518,7 @@ class TemplateTracker:
 
     # --------------------------------------------------------------- windows
     def _window_corners(self, pad: float) -> np.ndarray:
-        hx, hy = self.half + pad
-        c = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        return c @ self.A.T + self.b
+        return _centred_corners(*(self.half + pad)) @ self.A.T + self.b
 
     def designated_corners(self) -> np.ndarray:
         """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
@@ -530,11 +528,10 @@ class TemplateTracker:
         """The projective part of the designated box, and the box's corners through it in
         first-template samples (made once per correction, not per cycle)."""
         s0 = self._first[3]
-        hx, hy = self.half
-        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         self.P = P
         self._box_first = apply_homography(
-            np.diag([s0, s0, 1.0]) @ P @ np.diag([1 / s0, 1 / s0, 1.0]), box
+            np.diag([s0, s0, 1.0]) @ P @ np.diag([1 / s0, 1 / s0, 1.0]),
+            _centred_corners(*self.half),
         )
 
     def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
@@ -602,14 +599,9 @@ class TemplateTracker:
 
     def _sample(self, roi: np.ndarray, origin: np.ndarray, nx: int, ny: int) -> np.ndarray:
         """roi sampled on an nx x ny grid of template coordinates centred on the warp."""
-        return self._sample_warp(roi, origin, self.A, self.b, nx, ny)
-
-    @staticmethod
-    def _sample_warp(roi, origin, A, b, nx: int, ny: int) -> np.ndarray:
-        """roi sampled on an nx x ny grid centred on the warp (A, b), view pixels."""
         off = np.array([(nx - 1) / 2.0, (ny - 1) / 2.0])
-        t = b - origin - A @ off
-        M = np.hstack([A, t[:, None]])
+        t = self.b - origin - self.A @ off
+        M = np.hstack([self.A, t[:, None]])
         return cv2.warpAffine(
             roi,
             M,
@@ -831,6 +823,11 @@ class TrackerGroup:
     ) -> list[TrackState]:
         bands = find_bloomed_columns(image)
         return [t.update(image, stamp_s, yaw_rate_rad_s, bands) for t in self.trackers]
+
+
+def _centred_corners(hx: float, hy: float) -> np.ndarray:
+    """(4, 2) corners TL, TR, BR, BL of a rectangle of half sides hx, hy about 0."""
+    return np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
 
 
 def _lowpass(roi: np.ndarray, scale: float) -> np.ndarray:
