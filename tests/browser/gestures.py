@@ -193,8 +193,8 @@ def drag_between(page, start, end, gesture: str | None = "scene-rect-select") ->
         if gesture is None or seen == gesture:
             break
         time.sleep(0.05)
-    for i in range(1, 5):
-        f = i / 4
+    for i in range(1, 9):
+        f = i / 8
         page.mouse.move(sx0 + f * (sx1 - sx0), sy0 + f * (sy1 - sy0))
         time.sleep(0.04)
     time.sleep(0.05)
