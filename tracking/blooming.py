@@ -30,6 +30,8 @@ def find_bloomed_columns(
 ) -> list[Band]:
     """Bands of columns saturated over at least min_fraction of sampled rows."""
     rows = image[::row_step]
+    if rows.ndim == 2 and cv2.minMaxLoc(rows)[1] < SATURATED:
+        return []  # nothing saturated at all: the usual frame, in one C call
     frac = np.count_nonzero(rows >= SATURATED, axis=0) / rows.shape[0]
     cols = np.flatnonzero(frac >= min_fraction)
     if cols.size == 0:

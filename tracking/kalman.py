@@ -18,7 +18,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
-from tracking.omnicam import wrap_angle
+from tracking.omnicam import wrap_angle_rad
 
 
 class ConstantVelocityFilter:
@@ -54,7 +54,9 @@ class ConstantVelocityFilter:
         """Predicted values at stamp_s; advances the filter."""
         dt = max(1e-4, stamp_s - self.stamp_s)
         kf = self.kf
-        if dt != self._dt:  # one frame rate, usually: F, Q and B built once for it
+        # one frame rate, usually: F, Q and B built once for it (stamps are rounded to
+        # microseconds, so "the same dt" is within 10 us)
+        if abs(dt - self._dt) > 1e-5:
             self._dt = dt
             n = self.n
             kf.F = np.block([[np.eye(n), dt * np.eye(n)], [np.zeros((n, n)), np.eye(n)]])
@@ -167,12 +169,14 @@ class DirectionFilter(ConstantVelocityFilter):
 
     def update(self, azimuth_rad: float, elevation_rad: float) -> None:
         """Fold in a measured direction (after predict at the same stamp)."""
-        az = self.kf.x[0] + float(wrap_angle(azimuth_rad - self.kf.x[0]))  # continuous
+        x0 = float(self.kf.x[0])
+        az = x0 + wrap_angle_rad(azimuth_rad - x0)  # continuous
         super().update((az, elevation_rad))
 
     @property
     def direction(self) -> tuple[float, float]:
-        return float(wrap_angle(self.kf.x[0])), float(self.kf.x[1])
+        x = self.kf.x
+        return wrap_angle_rad(float(x[0])), float(x[1])
 
     @property
     def rates_rad_s(self) -> tuple[float, float]:

@@ -53,6 +53,12 @@ def wrap_angle(a: Any) -> np.ndarray:
     return np.where(w <= -math.pi, w + TWO_PI, w)
 
 
+def wrap_angle_rad(a: float) -> float:
+    """One angle wrapped to (-pi, pi], as a float (the per-frame path)."""
+    w = math.remainder(a, TWO_PI)  # [-pi, pi]
+    return w + TWO_PI if w <= -math.pi else w
+
+
 def angle_between(rays_a: Any, rays_b: Any) -> np.ndarray:
     """Angle in radians between rays (..., 3), numerically safe near 0 and pi."""
     a = _normalise(_check_rays(rays_a))

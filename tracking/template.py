@@ -122,12 +122,18 @@ def affine_shape(A: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def _compose_inverse(A: np.ndarray, b: np.ndarray, dp: np.ndarray):
-    """W(A, b) o W(dp)^-1 in closed form (2x2 inverse, no general solver per iteration)."""
-    m00, m01, m10, m11 = 1.0 + dp[0], dp[2], dp[1], 1.0 + dp[3]
+    """W(A, b) o W(dp)^-1 in closed form, on floats (the per-iteration path)."""
+    p0, p1, p2, p3, p4, p5 = dp.tolist()
+    m00, m01, m10, m11 = 1.0 + p0, p2, p1, 1.0 + p3
     det = m00 * m11 - m01 * m10
-    inv = np.array([[m11, -m01], [-m10, m00]]) / det
-    t = -inv @ dp[4:6]
-    return A @ inv, A @ t + b
+    i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
+    tx, ty = -(i00 * p4 + i01 * p5), -(i10 * p4 + i11 * p5)
+    (a, c), (d, e) = A.tolist()
+    bx, by = b.tolist()
+    return (
+        np.array([[a * i00 + c * i10, a * i01 + c * i11], [d * i00 + e * i10, d * i01 + e * i11]]),
+        np.array([a * tx + c * ty + bx, d * tx + e * ty + by]),
+    )
 
 
 class TemplateTracker:
@@ -202,10 +208,12 @@ class TemplateTracker:
         self._gxy = (gx, gy)
         self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
         self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
-        self.sd = sd
-        self.sdT = np.ascontiguousarray(sd.T)
-        self.H_inv = np.linalg.inv(Hm)
-        self.cut_size = (float(np.linalg.norm(self.A[:, 0])), float(np.linalg.norm(self.A[:, 1])))
+        self.step = np.linalg.inv(Hm) @ sd.T  # (6, n): the parameter step per unit error
+        # the step of a normalised error ((w - mean) / std - T) is
+        # (step @ w - mean * step_sum) / std - step_T: no error image per iteration
+        self._step_sum = self.step.sum(axis=1)
+        self._step_T = self.step @ self.T.reshape(-1)
+        self.cut_size = self._axis_scales()
 
     def _first_template_homography_sd(self):
         """The first template, its steepest-descent images and inverse Hessian for a
@@ -265,7 +273,7 @@ class TemplateTracker:
             return self._wide_search(image, stamp_s, bands, t0)
         self._maybe_transfer()
         A0, b0 = self.A.copy(), self.b.copy()
-        scale = math.sqrt(abs(np.linalg.det(self.A)))
+        scale = self._scale()
         if self.status == TRACKING:
             radius = p.search_radius_px
         else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
@@ -329,15 +337,18 @@ class TemplateTracker:
             return self._refine_ecc(roi, origin)
         nx, ny = self.n
         for _ in range(self.params.affine_iterations):
-            e = self._error(roi, origin, nx, ny)
-            if e is None:
+            w = self._sample(roi, origin, nx, ny)
+            mean, std = cv2.meanStdDev(w)
+            sd = float(std[0, 0])
+            if sd < 1e-6:
                 return math.inf
-            dp = self.H_inv @ (self.sdT @ e.reshape(-1))
+            dp = (self.step @ w.reshape(-1) - float(mean[0, 0]) * self._step_sum) / sd
+            dp -= self._step_T
             self.A, self.b = _compose_inverse(self.A, self.b, dp)
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
         e = self._error(roi, origin, nx, ny)
-        return math.inf if e is None else float(np.mean(e * e))
+        return math.inf if e is None else _mean_square(e)
 
     def _refine_ecc(self, roi: np.ndarray, origin: np.ndarray) -> float:
         """The peer aligner: OpenCV's ECC (affine), same iterations, same residual."""
@@ -362,7 +373,7 @@ class TemplateTracker:
         t -= np.array([(nx - 1) / 2 + pad, (ny - 1) / 2 + pad])
         self.A, self.b = self.A @ L, self.b + self.A @ t
         e = self._error(roi, origin, nx, ny)
-        return math.inf if e is None else float(np.mean(e * e))
+        return math.inf if e is None else _mean_square(e)
 
     def _error(self, roi, origin, nx, ny) -> np.ndarray | None:
         """Variance-normalised warped image minus template; None if the patch is flat."""
@@ -386,16 +397,14 @@ class TemplateTracker:
 
     # ------------------------------------------------------ template updates
     def _designated_size(self) -> tuple[float, float]:
-        c = self.designated_corners()
-        return float(np.linalg.norm(c[1] - c[0])), float(np.linalg.norm(c[3] - c[0]))
+        return _box_size(self.designated_corners())
 
     def _maybe_recut(
         self, roi: np.ndarray, origin: np.ndarray, stamp_s: float, image: np.ndarray
     ) -> bool:
         """Re-cut at the reference size, same centre, when size or shape drifted too far."""
         p = self.params
-        sx = float(np.linalg.norm(self.A[:, 0]))
-        sy = float(np.linalg.norm(self.A[:, 1]))
+        sx, sy = self._axis_scales()
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
         dw, dh = self._designated_size()  # SAmax: against the first template
         total = max(dw / self.first_size[0], dh / self.first_size[1])
@@ -476,7 +485,7 @@ class TemplateTracker:
             if np.abs(dp).max() < 1e-4:
                 break
         e = self._normalised(self._sample_h(roi, origin, aff @ S @ P @ S_inv, nx, ny), T0)
-        if e is None or float(np.mean(e * e)) > p.max_residual:
+        if e is None or _mean_square(e) > p.max_residual:
             return
         # a modest correction (corners moved by under DRIFT_CORRECTION_MAX of the box's
         # size); a larger one is the first template matching something else
@@ -520,6 +529,25 @@ class TemplateTracker:
     def _window_corners(self, pad: float) -> np.ndarray:
         return _centred_corners(*(self.half + pad)) @ self.A.T + self.b
 
+    def _window_extent(self, pad: float) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1): the bounds of _window_corners(pad), without making them
+        (the warped window is a parallelogram about b)."""
+        (a, b), (c, d) = self.A.tolist()
+        hx, hy = float(self.half[0]) + pad, float(self.half[1]) + pad
+        ex, ey = abs(a) * hx + abs(b) * hy, abs(c) * hx + abs(d) * hy
+        x, y = self.b.tolist()
+        return x - ex, y - ey, x + ex, y + ey
+
+    def _axis_scales(self) -> tuple[float, float]:
+        """View pixels per template sample along the template's x and y axes."""
+        (a, b), (c, d) = self.A.tolist()
+        return math.hypot(a, c), math.hypot(b, d)
+
+    def _scale(self) -> float:
+        """View pixels per template sample: the square root of the warp's area change."""
+        (a, b), (c, d) = self.A.tolist()
+        return math.sqrt(abs(a * d - b * c))
+
     def designated_corners(self) -> np.ndarray:
         """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
         return self._box_first @ (self.A @ self.D).T + self.b
@@ -540,23 +568,16 @@ class TemplateTracker:
         return max(2, math.ceil(r / max(scale, 1e-6)))
 
     def _window_box(self) -> tuple[float, float, float, float]:
-        scale = math.sqrt(abs(np.linalg.det(self.A)))
-        c = self._window_corners(self._search_samples(scale))
-        return (
-            float(c[:, 0].min()),
-            float(c[:, 1].min()),
-            float(c[:, 0].max()),
-            float(c[:, 1].max()),
-        )
+        return self._window_extent(self._search_samples(self._scale()))
 
     def _window_rect(self, pad: float) -> tuple[int, int, int, int]:
         """Integer view rectangle (x0, y0, x1, y1) holding the template + pad samples."""
-        c = self._window_corners(pad + 1)
+        cx0, cy0, cx1, cy1 = self._window_extent(pad + 1)
         view = self.lut.view
-        x0 = int(max(0, math.floor(c[:, 0].min())))
-        y0 = int(max(0, math.floor(c[:, 1].min())))
-        x1 = int(min(view.width, math.ceil(c[:, 0].max()) + 1))
-        y1 = int(min(view.height, math.ceil(c[:, 1].max()) + 1))
+        x0 = int(max(0, math.floor(cx0)))
+        y0 = int(max(0, math.floor(cy0)))
+        x1 = int(min(view.width, math.ceil(cx1) + 1))
+        y1 = int(min(view.height, math.ceil(cy1) + 1))
         if x1 - x0 < 2 or y1 - y0 < 2:
             return 0, 0, view.width, view.height
         return x0, y0, x1, y1
@@ -566,14 +587,15 @@ class TemplateTracker:
         x0, y0, x1, y1 = rect
         mx = self.lut.map_x[y0:y1, x0:x1]
         my = self.lut.map_y[y0:y1, x0:x1]
-        lo_x, hi_x = float(mx.min()), float(mx.max())
+        lo_x, hi_x, _, _ = cv2.minMaxLoc(mx)
         if lo_x < -1e3:  # part of the window lies outside the mirror
             valid = mx > -1e3
             if not valid.any():
                 return 0, 0, 0, 0
             lo_x, hi_x = float(mx[valid].min()), float(mx[valid].max())
             my = my[valid]
-        return (int(lo_x) - 1, int(float(my.min())) - 1, int(hi_x) + 2, int(float(my.max())) + 2)
+        lo_y, hi_y, _, _ = cv2.minMaxLoc(my)
+        return (int(lo_x) - 1, int(lo_y) - 1, int(hi_x) + 2, int(hi_y) + 2)
 
     def _debloomed(self, image, bands, rect):
         """The image with bloomed columns suppressed where the window reads (or itself)."""
@@ -599,9 +621,12 @@ class TemplateTracker:
 
     def _sample(self, roi: np.ndarray, origin: np.ndarray, nx: int, ny: int) -> np.ndarray:
         """roi sampled on an nx x ny grid of template coordinates centred on the warp."""
-        off = np.array([(nx - 1) / 2.0, (ny - 1) / 2.0])
-        t = self.b - origin - self.A @ off
-        M = np.hstack([self.A, t[:, None]])
+        (a, b), (c, d) = self.A.tolist()
+        ox, oy = (nx - 1) / 2.0, (ny - 1) / 2.0
+        bx, by = self.b.tolist()
+        tx = bx - float(origin[0]) - a * ox - b * oy
+        ty = by - float(origin[1]) - c * ox - d * oy
+        M = np.array([[a, b, tx], [c, d, ty]])
         return cv2.warpAffine(
             roi,
             M,
@@ -633,8 +658,7 @@ class TemplateTracker:
 
     def _window_box_in(self, view: VirtualView) -> tuple[float, float, float, float]:
         H = view_transfer_homography(self.lut.view, view)
-        scale = math.sqrt(abs(np.linalg.det(self.A)))
-        c = apply_homography(H, self._window_corners(self._search_samples(scale)))
+        c = apply_homography(H, self._window_corners(self._search_samples(self._scale())))
         return (
             float(c[:, 0].min()),
             float(c[:, 1].min()),
@@ -734,7 +758,7 @@ class TemplateTracker:
         """Lookup tables of one small window per sector, sampled at the template's scale."""
         p = self.params
         view = self.lut.view
-        s = math.sqrt(abs(float(np.linalg.det(self.A))))
+        s = self._scale()
         az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
         half_sector = math.radians(p.wide_sector_deg) / 2
         nx, ny = self.n
@@ -777,35 +801,31 @@ class TemplateTracker:
         corners = self.designated_corners()
         # corners, centre, edge midpoints (top, right, bottom, left) as camera-frame rays
         cam = np.empty((9, 3))
-        cam[:4, :2] = corners
+        cam[:, :2] = _STATE_POINTS @ corners
         cam[4, :2] = self.b
-        cam[5:, :2] = (corners + corners[[1, 2, 3, 0]]) * 0.5
         cam[:, 0] -= (view.width - 1) / 2.0
         cam[:, 1] -= (view.height - 1) / 2.0
         cam[:, 2] = view.f
         rays = cam @ view.rotation
-        rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
-        az_all = np.arctan2(rays[:, 1], rays[:, 0])
-        el_all = np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1]))
-        m = rays[5:]
+        angles = np.empty((9, 2))  # az, el
+        np.arctan2(rays[:, 1], rays[:, 0], out=angles[:, 0])
+        np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1]), out=angles[:, 1])
+        top, right, bottom, left = rays[5:].tolist()
         # the larger of the angles across (left-right, top-bottom): the smaller cosine
-        across = math.acos(max(-1.0, min(1.0, min(float(m[1] @ m[3]), float(m[0] @ m[2])))))
-        (x0, y0), (x1, y1), _, (x3, y3) = corners.tolist()
-        size = (math.hypot(x1 - x0, y1 - y0), math.hypot(x3 - x0, y3 - y0))
-        caz, cel = az_all[:4], el_all[:4]
-        az, el = float(az_all[4]), float(el_all[4])
+        across = math.acos(max(-1.0, min(1.0, _cosine(right, left), _cosine(top, bottom))))
+        az, el = angles[4].tolist()
         return TrackState(
             status,
             stamp_s,
-            float(az),
-            float(el),
-            np.stack([caz, cel], axis=-1),
+            az,
+            el,
+            angles[:4],
             corners,
             box,
             view,
             residual,
             rho,
-            size,
+            _box_size(corners),
             across,
             dt,
             tuple(phases),
@@ -823,6 +843,43 @@ class TrackerGroup:
     ) -> list[TrackState]:
         bands = find_bloomed_columns(image)
         return [t.update(image, stamp_s, yaw_rate_rad_s, bands) for t in self.trackers]
+
+
+# the rows of _state's points from the four corners: the corners, (the centre, set
+# apart), the edge midpoints top, right, bottom, left
+_STATE_POINTS = np.array(
+    [
+        [1, 0, 0, 0],
+        [0, 1, 0, 0],
+        [0, 0, 1, 0],
+        [0, 0, 0, 1],
+        [0, 0, 0, 0],
+        [0.5, 0.5, 0, 0],
+        [0, 0.5, 0.5, 0],
+        [0, 0, 0.5, 0.5],
+        [0.5, 0, 0, 0.5],
+    ]
+)
+
+
+def _mean_square(e: np.ndarray) -> float:
+    """Mean of the squared values of an error image."""
+    return cv2.norm(e, cv2.NORM_L2SQR) / e.size
+
+
+def _box_size(corners: np.ndarray) -> tuple[float, float]:
+    """(width, height) of a box given by its corners TL, TR, BR, BL: its top and left
+    sides' lengths."""
+    (x0, y0), (x1, y1), _, (x3, y3) = corners.tolist()
+    return math.hypot(x1 - x0, y1 - y0), math.hypot(x3 - x0, y3 - y0)
+
+
+def _cosine(a: list[float], b: list[float]) -> float:
+    """Cosine of the angle between two 3-vectors."""
+    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+    bb = b[0] * b[0] + b[1] * b[1] + b[2] * b[2]
+    return dot / math.sqrt(aa * bb)
 
 
 def _centred_corners(hx: float, hy: float) -> np.ndarray:

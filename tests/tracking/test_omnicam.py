@@ -24,6 +24,8 @@ from tracking.omnicam import (
     direction_to_ray,
     ray_to_direction,
     view_transfer_homography,
+    wrap_angle,
+    wrap_angle_rad,
 )
 
 # the spec's own copy beside the project when it is there, else the copy the tests ship
@@ -81,6 +83,23 @@ def test_round_trip_edges(az, el):
     cam = UnifiedCamera()
     r = direction_to_ray(az, el)
     assert np.linalg.norm(cam.lift(cam.project(r)) - r) < 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-50.0, 50.0))
+def test_scalar_wrap_agrees_with_the_array_wrap(a):
+    w = wrap_angle_rad(a)
+    assert -math.pi < w <= math.pi
+    assert abs(math.remainder(w - a, 2 * math.pi)) < 1e-12  # the same angle
+    # as the array wrap (which may put an angle within rounding of pi at either end)
+    assert abs(math.remainder(w - float(wrap_angle(a)), 2 * math.pi)) < 1e-12
+
+
+def test_scalar_wrap_edges():
+    assert wrap_angle_rad(math.pi) == math.pi
+    assert wrap_angle_rad(-math.pi) == math.pi  # the interval is (-pi, pi]
+    assert wrap_angle_rad(3 * math.pi) == pytest.approx(math.pi)
+    assert wrap_angle_rad(0.0) == 0.0
 
 
 def test_centre_rim_and_bad_input():
