@@ -3,9 +3,10 @@ the fitted wireframe, the recovered joint angles over time, the envelope and the
 log; leaving the envelope stops the machine, and the operator may send it to the
 recovery position (the last consistent state inside the envelope) once they choose to.
 
-The simulated arm (drivers/sim/arm.py) is the machine and the camera here; the camera's
-pose is calibrated at start-up from the chessboard on the table, as a real installation
-would be, and the tracker uses the calibrated camera, not the simulator's.
+By default the simulated arm (drivers/sim/arm.py) is the machine and the camera; a real
+camera beside a real arm comes in as a CameraWatch (app/arm_watch.py). Either way the
+camera's pose is calibrated at start-up from the chessboard on the table, and the tracker
+uses the calibrated camera, not the simulator's.
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ import viser.transforms as vtf
 import viser.uplot as uplot
 
 from app.arm_monitor import Envelope, EnvelopeMonitor, MonitorState, StopAll, VehicleStop
+from app.arm_watch import SimulatedWatch
 from app.control import is_loopback_only
-from drivers.errors import ConfigError
+from drivers.errors import CameraError, ConfigError
 from drivers.sim.arm import arm_rig
 from tracking.arm_model import ArmModel, link_transforms
 from tracking.arm_tracker import ArmEstimate, ArmTracker
@@ -34,7 +36,9 @@ COLOURS = {"tracking": (40, 200, 40), "uncertain": (255, 160, 0), "fault": (230,
 
 class MonitorRoom:
     """Runs the watched arm, the camera and the tracker on one thread at rate_hz (the
-    simulator's clock is the wall clock) and serves the page."""
+    simulator's clock is the wall clock) and serves the page. `watch` is what is
+    watched (app/arm_watch.py); by default the simulated arm of seed, duration_s and
+    excursions."""
 
     def __init__(
         self,
@@ -46,24 +50,32 @@ class MonitorRoom:
         port: int = 8082,
         rate_hz: float = 15.0,
         stop_vehicle=None,
+        watch=None,
     ) -> None:
         if not is_loopback_only(host):
             raise ConfigError(f"the monitor room binds the loopback interface only, not {host}")
         self.model = model
         self.envelope = Envelope.from_model(model)
-        rig = arm_rig(
-            model,
-            seed,
-            duration_s,
-            excursions,
-            inside=lambda q: self.envelope.contains(model, q, math.radians(3), 0.03),
-        )
-        self.rig, self.arm, self.camera = rig, rig.arm, rig.camera  # calibrated at start-up
+        if watch is None:
+            watch = SimulatedWatch(
+                arm_rig(
+                    model,
+                    seed,
+                    duration_s,
+                    excursions,
+                    inside=lambda q: self.envelope.contains(model, q, math.radians(3), 0.03),
+                )
+            )
+        self.watch = watch
+        self.arm, self.camera = watch.arm, watch.camera  # the camera calibrated at start-up
         self.tracker = ArmTracker(model, self.camera)
-        # a fault stops the arm and, when one is attached, a vehicle on its drive bus
+        # a fault stops the arm (when the room drives it) and, when one is attached, a
+        # vehicle on its drive bus
         self.stop_vehicle = stop_vehicle
-        machine = self.arm if stop_vehicle is None else StopAll(self.arm, VehicleStop(stop_vehicle))
+        parts = [m for m in (self.arm, stop_vehicle and VehicleStop(stop_vehicle)) if m]
+        machine = None if not parts else parts[0] if len(parts) == 1 else StopAll(*parts)
         self.monitor = EnvelopeMonitor(model, self.envelope, machine=machine)
+        self.ended = False  # a recording watched to its end
         self.rate_hz = rate_hz
         self._lock = threading.Lock()
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(
@@ -147,14 +159,14 @@ class MonitorRoom:
             position=tuple((lo + hi) / 2),
         )
         self._links_est, self._links_true = [], []
+        kinds = [(self._links_est, "estimate", (255, 140, 0), None)]
+        if self.watch.has_truth:
+            kinds.insert(0, (self._links_true, "truth", (170, 170, 170), 0.35))
         for k, solid in enumerate(self.model.solids):
             tris = np.array(
                 [(f[0], f[i], f[i + 1]) for f in solid.faces for i in range(1, len(f) - 1)]
             )
-            for store, name, colour, opacity in (
-                (self._links_true, "truth", (170, 170, 170), 0.35),
-                (self._links_est, "estimate", (255, 140, 0), None),
-            ):
+            for store, name, colour, opacity in kinds:
                 store.append(
                     sc.add_mesh_simple(
                         f"/arm/{name}/{k}",
@@ -191,6 +203,9 @@ class MonitorRoom:
 
     def stop_arm(self, why: str) -> None:
         """Stop the arm now (from any thread); the tracker hears of it on its next frame."""
+        if self.monitor.machine is None:
+            self._say(f"{self.now():.1f} s: STOP pressed, but no machine is attached to stop")
+            return
         self.monitor.machine.stop(self.now())
         self._motion_changed.set()
         self._say(f"{self.now():.1f} s: arm stopped ({why})")
@@ -210,12 +225,13 @@ class MonitorRoom:
         if q is None:
             self._say(f"{self.now():.1f} s: no recovery position yet")
             return None
+        where = ", ".join(f"{math.degrees(a):.1f}°" for a in q)
+        if self.arm is None:  # only watched: the operator moves it with its own controls
+            self._say(f"{self.now():.1f} s: recovery position {where}: move the arm there")
+            return q
         self.arm.move_to(q, self.now())
         self._motion_changed.set()
-        self._say(
-            f"{self.now():.1f} s: to the recovery position "
-            + ", ".join(f"{math.degrees(a):.1f}°" for a in q)
-        )
+        self._say(f"{self.now():.1f} s: to the recovery position {where}")
         return q
 
     def _say(self, text: str) -> None:
@@ -233,29 +249,47 @@ class MonitorRoom:
         for t in (self._thread, self._drawer):
             if t.is_alive():
                 t.join(timeout=3)
+        self.watch.close()
         self.server.stop()
 
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
+        blind = False  # the camera is failing: said once, not every frame
         while not self._stop.is_set():
             try:
                 self._cycle()
-            except Exception as exc:  # noqa: BLE001 - the watcher must not die silently
-                self.arm.stop(self.now())  # a monitor that cannot see stops the machine
+                blind = False
+            except StopIteration:  # a recording watched to its end: nothing more to see
+                self._halt("the camera's recording ended")
+                self.ended = True
+                return
+            except CameraError as exc:
                 self.errors += 1
-                self._say(f"{self.now():.1f} s: FAULT: monitor error {exc!r} — arm stopped")
+                if not blind:
+                    self._halt(f"camera: {exc}")
+                blind = True
+            except Exception as exc:  # noqa: BLE001 - the watcher must not die silently
+                self.errors += 1
+                self._halt(f"monitor error {exc!r}")
             self.frames += 1
             next_t += period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
             next_t = max(next_t, time.monotonic() - period)  # never run to catch up
 
+    def _halt(self, why: str) -> None:
+        """A monitor that cannot see stops the machine."""
+        stopped = self.monitor.machine is not None
+        if stopped:
+            self.monitor.machine.stop(self.now())
+        tail = "machine stopped" if stopped else "no machine attached to stop"
+        self._say(f"{self.now():.1f} s: FAULT: {why} — {tail}")
+
     def _cycle(self) -> None:
-        t = self.now()
         if self._motion_changed.is_set():  # a stop or a move from the page: not predicted
             self._motion_changed.clear()
             self.tracker.machine_stopped()
-        img, q = self.rig.frame(t)
+        img, q, t = self.watch.frame(self.now())
         est = self.tracker.step(img, t)
         event = self.monitor.observe(t, est)
         if event is not None:
@@ -263,7 +297,8 @@ class MonitorRoom:
             self._say(f"{t:.1f} s: FAULT: " + "; ".join(event.reasons) + " — arm stopped")
         with self._lock:
             self._image, self._estimate, self._truth = img, est, q
-            self._history.append((t, est.joints_rad.copy(), q.copy()))
+            truth = np.full(self.model.dof, np.nan) if q is None else q.copy()
+            self._history.append((t, est.joints_rad.copy(), truth))
 
     def _draw_loop(self) -> None:
         while not self._stop.wait(0.1):
@@ -279,7 +314,7 @@ class MonitorRoom:
         state = self.monitor.snapshot()
         self.image.image = overlay(img, est, state)
         self.frames_shown += 1
-        self.status.content = _status(state, est, self.tracker)
+        self.status.content = _status(state, est, self.tracker) + f" · {self.watch.source_text}"
         self.angles.content = _angles(self.model, est, truth)
         self._draw_arm(
             self._links_est,

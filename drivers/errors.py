@@ -9,6 +9,10 @@ class ConfigError(OmniteleopError, ValueError):
     """A configuration, scenario, world or sequence file or argument is wrong."""
 
 
+class CameraError(OmniteleopError, OSError):
+    """A camera could not be opened, or stopped delivering frames."""
+
+
 class VehicleError(OmniteleopError):
     """Something went wrong talking to a vehicle."""
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from tracking.arm_install import Board
 from tracking.arm_model import (
     ArmModel,
     FixedCamera,
@@ -157,16 +158,12 @@ BOARD_SQUARE_M = 0.045
 # the board lies on the table, its first inner corner here in the base frame, its
 # columns along base -y and rows along base +x (surveyed once, like the seed's Tsai step)
 BOARD_ORIGIN_M = np.array([0.30, -0.16, 0.0])
+BOARD = Board(BOARD_INNER, BOARD_SQUARE_M, BOARD_ORIGIN_M)
 
 
 def board_points_base() -> np.ndarray:
     """(N, 3) the chessboard's inner corners in the base frame, OpenCV's order."""
-    cols, rows = BOARD_INNER
-    pts = []
-    for r in range(rows):
-        for c in range(cols):
-            pts.append(BOARD_ORIGIN_M + [r * BOARD_SQUARE_M, -c * BOARD_SQUARE_M, 0.0])
-    return np.array(pts)
+    return BOARD.points_base()
 
 
 @dataclass
@@ -228,9 +225,7 @@ def _background(scene: ArmScene) -> np.ndarray:
 
     # texture px (u, v) -> base frame: the first inner corner is at (1.5 sq, 1.5 sq)
     def to_base(u, v):
-        r_ = (v - 1.5 * sq) / sq
-        c_ = (u - 1.5 * sq) / sq
-        return BOARD_ORIGIN_M + [r_ * BOARD_SQUARE_M, -c_ * BOARD_SQUARE_M, 0.0]
+        return BOARD.point_base((v - 1.5 * sq) / sq, (u - 1.5 * sq) / sq)
 
     th, tw = tex.shape
     src = np.float32([[0, 0], [tw, 0], [tw, th], [0, th]])
