@@ -104,7 +104,9 @@ def _reprojection(R, t, M, m, f) -> tuple[np.ndarray, np.ndarray, float]:
     z = Xc[:, 2:3]
     if z.min() <= 0:
         return Xc, Xc[:, :2], math.inf
-    d = Xc[:, :2] * (f / z) - m
+    d = Xc[:, :2] / z
+    d *= f
+    d -= m
     return Xc, d, math.sqrt(np.vdot(d, d) / len(M))
 
 
@@ -165,32 +167,49 @@ def posit(
     if model.rank < 3:
         raise PoseError("object points are coplanar (or collinear): use posit_coplanar")
     B, m0 = model.B, m[0]
-    x_t = m[1:].T  # (2, N-1): image x and y rows
     # I = B (x (1 + eps) - x0) with eps = A k / Z0 is I0 + Gx (k / Z0): I0, J0 and the
-    # 3x3 Gx, Gy are made once per image, so an iteration is a few 3-vector operations
-    (I0, J0) = ((x_t - m0[:, None]) @ B.T).tolist()
-    Gx, Gy = ((B[None, :, :] * x_t[:, None, :]) @ model.A).tolist()
+    # 3x3 Gx, Gy are made once per image, in one product, so that an iteration is a
+    # few scalar operations (numpy's per-call cost would dominate at this size)
+    n1 = len(M) - 1
+    C = np.empty((n1, 8))
+    np.multiply(model.A, m[1:, 0:1], out=C[:, 0:3])
+    np.multiply(model.A, m[1:, 1:2], out=C[:, 3:6])
+    np.subtract(m[1:], m0, out=C[:, 6:8])
+    (
+        (gx00, gx01, gx02, gy00, gy01, gy02, i0, j0),
+        (gx10, gx11, gx12, gy10, gy11, gy12, i1, j1),
+        (gx20, gx21, gx22, gy20, gy21, gy22, i2, j2),
+    ) = (B @ C).tolist()
     # a corrected point moves by x_i A_i . d(k / Z0): at most reach * |d(k / Z0)|, with
     # reach bounded by the largest image coordinate times the largest spread
-    reach = float(np.abs(m).max()) * model.max_spread
+    lo, hi, _, _ = cv2.minMaxLoc(m)
+    reach = max(hi, -lo) * model.max_spread
     half_over_f = 0.5 / f
-    kz = [0.0, 0.0, 0.0]  # k / Z0; zero: epsilon = 0, scaled orthography, at first
+    kx = ky = kz = 0.0  # k / Z0; zero: epsilon = 0, scaled orthography, at first
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is returned
-        I = [I0[r] + Gx[r][0] * kz[0] + Gx[r][1] * kz[1] + Gx[r][2] * kz[2] for r in range(3)]
-        J = [J0[r] + Gy[r][0] * kz[0] + Gy[r][1] * kz[1] + Gy[r][2] * kz[2] for r in range(3)]
+        I = [
+            i0 + gx00 * kx + gx01 * ky + gx02 * kz,
+            i1 + gx10 * kx + gx11 * ky + gx12 * kz,
+            i2 + gx20 * kx + gx21 * ky + gx22 * kz,
+        ]
+        J = [
+            j0 + gy00 * kx + gy01 * ky + gy02 * kz,
+            j1 + gy10 * kx + gy11 * ky + gy12 * kz,
+            j2 + gy20 * kx + gy21 * ky + gy22 * kz,
+        ]
         s1 = math.sqrt(I[0] * I[0] + I[1] * I[1] + I[2] * I[2])
         s2 = math.sqrt(J[0] * J[0] + J[1] * J[1] + J[2] * J[2])
         if s1 < 1e-12 or s2 < 1e-12:
             raise PoseError("degenerate image: the points do not spread in the image")
-        k = _unit_cross(I, J)
+        k0, k1, k2 = _unit_cross(I, J)
         scale = (s1 + s2) * half_over_f  # 1 / Z0
-        new = [k[0] * scale, k[1] * scale, k[2] * scale]
-        d0, d1, d2 = new[0] - kz[0], new[1] - kz[1], new[2] - kz[2]
+        n0, n1_, n2 = k0 * scale, k1 * scale, k2 * scale
+        d0, d1, d2 = n0 - kx, n1_ - ky, n2 - kz
         # stop when the next correction would move no image point by tolerance_px
         if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * reach < tolerance_px:
             break
-        kz = new
+        kx, ky, kz = n0, n1_, n2
     R, t = _finish(I, J, s1, s2, m0, f, M[0])
     return _checked_result(R, t, it, M, m, f, "posit")
 
