@@ -21,6 +21,8 @@ from tracking.omnicam import ViewBank, ViewLUT
 from tracking.sequence import load_sequence
 from tracking.template import WIDE_SEARCH, TemplateTracker, TrackerGroup, TrackerParams
 
+REPEATS = 5
+
 
 def frames(seq, n=90):
     return [(seq.image(i), float(seq.truth.time_s[i])) for i in range(min(n, len(seq.frame_paths)))]
@@ -35,20 +37,24 @@ def main() -> int:
     lut = ViewLUT.build(seq.camera, seq.init.view)
     x, y, w, h = seq.init.box
     cx, cy = x + w / 2, y + h / 2
-    print("Cycle time against template size (ms, median over 90 frames; one core)\n")
+    print(
+        f"Cycle time against template size (ms, median over {REPEATS} passes of 90 frames;"
+        " one core)\n"
+    )
     print("| box (px) | samples | view | search | affine | total |")
     print("|---|---|---|---|---|---|")
     for size in (20, 40, 60, 80, 100):
         for cap in sorted({40, size}):
             if cap > size:
                 continue
-            t = TemplateTracker(seq.camera, TrackerParams(template_px=cap), bank)
-            t.start(imgs[0][0], lut, (cx - size / 2, cy - size / 2, size, size), imgs[0][1])
             ph, tot = [], []
-            for img, ts in imgs[1:]:
-                st = t.update(img, ts)
-                ph.append(st.phase_s)
-                tot.append(st.time_s)
+            for _ in range(REPEATS):  # the same frames again: the VM's drift averages out
+                t = TemplateTracker(seq.camera, TrackerParams(template_px=cap), bank)
+                t.start(imgs[0][0], lut, (cx - size / 2, cy - size / 2, size, size), imgs[0][1])
+                for img, ts in imgs[1:]:
+                    st = t.update(img, ts)
+                    ph.append(st.phase_s)
+                    tot.append(st.time_s)
             m = np.median(np.array(ph), axis=0) * 1000
             print(
                 f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
