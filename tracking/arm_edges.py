@@ -22,6 +22,7 @@ STEP_PX = 4.0  # between samples along a model line
 SEARCH_PX = 4.0  # how far across the line an edge is looked for
 MIN_GRADIENT = 4.0  # grey levels / px: weaker is not an edge
 OUTLIER_PX = 2.0  # an edge point this far from the fitted model line is another edge
+MIN_WINDOW_PX = 1.5  # a sample whose neighbouring model line is closer than twice this drops
 
 
 class Gradient:
@@ -86,9 +87,19 @@ def edge_points(
     offsets = np.arange(-search_px, search_px + 0.25, 0.5)
     probe = p[None, :, :] + offsets[:, None, None] * normal[None, :, :]  # (O, P, 2)
     g = np.abs(grad.across(probe, np.broadcast_to(normal, probe.shape)))
+    # another model line crossing the search segment is another edge the search would
+    # take for this one (a face seen nearly edge-on puts two edges a pixel or two
+    # apart): each sample searches only up to half-way to its nearest neighbour line
+    lo_s, hi_s = _neighbour_window(p, normal, owner, ends, search_px)
+    inside = (offsets[:, None] > lo_s[None, :]) & (offsets[:, None] < hi_s[None, :])
+    g = np.where(inside, g, 0.0)
     best = np.argmax(g, axis=0)
     peak = g[best, np.arange(g.shape[1])]
     ok = (peak >= MIN_GRADIENT) & (best > 0) & (best < len(offsets) - 1)
+    ok &= (hi_s - lo_s) >= 2 * MIN_WINDOW_PX
+    # the peak must be a maximum inside the window, not where the window cuts a slope
+    nb = np.arange(g.shape[1])
+    ok &= inside[np.maximum(best - 1, 0), nb] & inside[np.minimum(best + 1, len(offsets) - 1), nb]
     # a clear edge: the peak well above the rest of the profile away from it
     far = np.abs(np.arange(len(offsets))[:, None] - best[None, :]) > 3
     second = np.where(far, g, 0.0).max(axis=0)
@@ -105,6 +116,27 @@ def edge_points(
     link = lines.link[k]
     pts3 = points_on_edges(model, link, lines.edge[k], s)
     return link, pts3, normal[idx], found
+
+
+def _neighbour_window(
+    p: np.ndarray, normal: np.ndarray, owner: np.ndarray, ends: np.ndarray, search_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) px along each sample's normal: half the signed distance to the nearest
+    other model line that crosses the sample's search segment on either side (the
+    search range where none does)."""
+    a, b = ends[:, 0], ends[:, 1]  # (K, 2)
+    d = b - a  # the ray p + s n meets line j at a_j + u d_j
+    # solve s n - u d = a - p for every (sample, line)
+    det = -normal[:, None, 0] * d[None, :, 1] + normal[:, None, 1] * d[None, :, 0]
+    r = a[None, :, :] - p[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (-r[..., 0] * d[None, :, 1] + r[..., 1] * d[None, :, 0]) / det
+        u = (normal[:, None, 0] * r[..., 1] - normal[:, None, 1] * r[..., 0]) / det
+    hit = (np.abs(det) > 1e-9) & (u >= 0.0) & (u <= 1.0) & (np.abs(s) <= search_px + 1.0)
+    hit[np.arange(len(p)), owner] = False
+    lo = np.where(hit & (s < 0), s, -2 * search_px).max(axis=1)
+    hi = np.where(hit & (s > 0), s, 2 * search_px).min(axis=1)
+    return np.maximum(lo / 2, -search_px - 0.1), np.minimum(hi / 2, search_px + 0.1)
 
 
 def refine_on_edges(

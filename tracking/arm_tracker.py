@@ -41,6 +41,11 @@ THETA_STD_RAD = math.radians(2.0)  # line direction noise at the true state
 EDGE_PRIOR_STD = math.radians(1.5)  # how far the edge refinement may move a joint
 EDGE_PASSES = 1
 FIT_COV = math.radians(0.5) ** 2  # joint variance after a fit: re-matching is tight
+# once lost, after a search of the whole ranges that found nothing the next
+# SEARCH_HOLDOFF frame(s) hold the last trusted angles without searching: a link that cannot
+# be seen (its grey that of what is behind it) is not found by searching every frame,
+# and each such search costs several frames' time
+SEARCH_HOLDOFF = 1
 
 
 # ------------------------------------------------------------------------- matching
@@ -189,6 +194,7 @@ class ArmTracker:
         self.filter: JointFilter | None = None
         self.bad_frames = 0
         self.reacquisitions = 0
+        self._holdoff = 0  # frames left before the next search may run
 
     # ---------------------------------------------------------------- one frame
     def step(self, image: np.ndarray, stamp_s: float, initial_rad=None) -> ArmEstimate:
@@ -206,6 +212,9 @@ class ArmTracker:
         self._gradient = Gradient(image, roi)
         timings["verification"] += (time.perf_counter() - te) * 1e3
         if self.filter is None:
+            if initial_rad is None and self._last_good is not None and self._holdoff > 0:
+                self._holdoff -= 1  # lost, and the last search found nothing: hold
+                return _held(self._last_good, len(self._last_lines or ()), timings)
             if roi is not None:
                 dist = edge_distance(image)
                 self._gradient = Gradient(image)
@@ -220,7 +229,9 @@ class ArmTracker:
                 self.filter = JointFilter(est.joints_rad, stamp_s)
                 self._last_good = est.joints_rad
                 self._last_lines = est.model_lines
+                self._holdoff = 0
                 return _with_status(est, "initialised")
+            self._holdoff = SEARCH_HOLDOFF
             # not found: hold the last trusted angles (if any) rather than a failed fit
             return est if self._last_good is None else _with_joints(est, self._last_good)
         tp = time.perf_counter()
@@ -273,15 +284,28 @@ class ArmTracker:
             self.filter.miss()
 
     def _best_of(self, image, dist, starts, timings) -> ArmEstimate:
+        """The first candidate (they come best first) whose fit is consistent and whose
+        wireframe lies on edges; else the one with the smallest residual. The line
+        segments are extracted once, over the region all the candidates span."""
         best = None
         wide = np.diag(np.full(self.model.dof, math.radians(4.0) ** 2))
+        te = time.perf_counter()
+        boxes = []
         for q in starts:
-            e = self._verified(self._track(image, q, wide, timings, use_prior=False), dist, timings)
-            better = best is None or (e.consistent, -e.residual_px) > (
-                best.consistent,
-                -best.residual_px,
+            lines = visible_lines(self.model, self.camera, q)
+            boxes.append(
+                _roi(lines, line_variances(self.model, self.camera, q, lines, wide), image.shape)
             )
-            if better:
+        b = np.array(boxes)
+        roi = (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
+        segs = self.extractor.extract(image, roi)
+        timings["extraction"] = timings.get("extraction", 0.0) + (time.perf_counter() - te) * 1e3
+        for q in starts:
+            e = self._track(image, q, wide, timings, use_prior=False, segs=segs)
+            e = self._verified(e, dist, timings)
+            if e.consistent:
+                return e
+            if best is None or e.residual_px < best.residual_px:
                 best = e
         return best
 
@@ -311,7 +335,9 @@ class ArmTracker:
                 return k
         return 0
 
-    def _track(self, image, pred, cov, timings, use_prior: bool = True) -> ArmEstimate:
+    def _track(
+        self, image, pred, cov, timings, use_prior: bool = True, segs: Segments | None = None
+    ) -> ArmEstimate:
         model, camera = self.model, self.camera
         tm = time.perf_counter()
         lines = visible_lines(model, camera, pred)
@@ -319,7 +345,8 @@ class ArmTracker:
         roi = _roi(lines, var, image.shape)
         timings["matching"] = timings.get("matching", 0.0) + (time.perf_counter() - tm) * 1e3
         te = time.perf_counter()
-        segs = self.extractor.extract(image, roi)
+        if segs is None:
+            segs = self.extractor.extract(image, roi)
         seg_lines = segs.lines()  # once: every round fits to the same segments
         timings["extraction"] = timings.get("extraction", 0.0) + (time.perf_counter() - te) * 1e3
         prior_std = np.sqrt(np.maximum(np.diag(cov), 1e-8)) * 2.0 if use_prior else None
@@ -363,7 +390,10 @@ class ArmTracker:
             n_data = _near(segs, lines)
             score = _score(err, mf[ok, 3], len(lines), int(ok.sum()), n_data)
             if best is None or score < best[0]:
-                best = (score, q_new, err, int(ok.sum()), len(lines), n_data)
+                # the lines the extractor can find at all: it drops segments shorter
+                # than its minimum, so a model line shorter than that is never matched
+                findable = int((mf[:, 3] >= self.extractor.min_length_px).sum())
+                best = (score, q_new, err, int(ok.sum()), len(lines), n_data, findable)
             q = q_new
         if best is None:
             return ArmEstimate(
@@ -378,7 +408,7 @@ class ArmTracker:
                 timings,
                 lines,
             )
-        score, q, err, matched, n_model, n_data = best
+        score, q, err, matched, n_model, n_data, findable = best
         if self.refine_edges and self._gradient is not None:
             tr = time.perf_counter()
             for _ in range(EDGE_PASSES):  # the edges are searched again where the fit moved
@@ -388,7 +418,7 @@ class ArmTracker:
             timings["edges"] = timings.get("edges", 0.0) + (time.perf_counter() - tr) * 1e3
         final = visible_lines(model, camera, q)
         mean_err = float(err.mean())
-        consistent = matched >= max(4, 0.35 * n_model) and mean_err < 2.5
+        consistent = matched >= max(4, 0.35 * findable) and mean_err < 2.5
         return ArmEstimate(
             q,
             "tracking" if consistent else "uncertain",
@@ -401,6 +431,12 @@ class ArmTracker:
             timings,
             final,
         )
+
+
+def _held(joints_rad: np.ndarray, n_model: int, timings: dict) -> ArmEstimate:
+    """A frame not looked at: the held angles, not trusted."""
+    q = np.asarray(joints_rad, dtype=np.float64).copy()
+    return ArmEstimate(q, "uncertain", math.inf, math.inf, 0, n_model, 0, 0, timings, None)
 
 
 def _with_status(est: ArmEstimate, status: str) -> ArmEstimate:

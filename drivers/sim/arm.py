@@ -177,6 +177,10 @@ class ArmScene:
     seed: int = 0
     albedo: tuple[float, ...] = (0.55, 0.75, 0.85, 0.65)  # per link
     light: np.ndarray = field(default_factory=lambda: np.array([0.5, -0.8, 0.9]))  # to the lamp
+    # the arm drawn on a grid this many times finer and averaged down (a pixel's value is
+    # the share of it each face covers, as a camera's pixel integrates); 1: each pixel
+    # takes the face its centre lies in
+    supersample: int = 1
     background: np.ndarray | None = field(default=None, repr=False)
 
 
@@ -237,6 +241,32 @@ def _background(scene: ArmScene) -> np.ndarray:
     return img
 
 
+def _pixel_centres_inside(px: np.ndarray) -> np.ndarray | None:
+    """The convex polygon px (N, 2) moved in so that cv2.fillPoly, which fills every pixel
+    whose centre lies within half a pixel of the polygon along the rows (and rounds its
+    top and bottom), fills the pixels whose centres lie inside it: each edge moved in by
+    0.5 max(|nx|, |ny|). Without this the arm is drawn half a pixel fatter on every side
+    than its model, and every edge of it lies 0.5 px outside where the model puts it.
+    None when nothing of it is left (a face seen edge-on)."""
+    c = px.mean(axis=0)
+    d = np.roll(px, -1, axis=0) - px
+    n = np.column_stack([-d[:, 1], d[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    n *= np.where(((c - px) * n).sum(axis=1) < 0, -1.0, 1.0)[:, None]  # inward
+    off = (n * px).sum(axis=1) + 0.5 * np.abs(n).max(axis=1)
+    out = np.empty_like(px)
+    for i in range(len(px)):  # vertex i: where the moved edges i - 1 and i meet
+        A = np.array([n[i - 1], n[i]])
+        if abs(np.linalg.det(A)) < 1e-9:
+            out[i] = px[i] + 0.5 * n[i]
+        else:
+            out[i] = np.linalg.solve(A, [off[i - 1], off[i]])
+    # turned inside out: the face was thinner than a pixel
+    if ((out - c) @ n.T < (off - (n * c).sum(axis=1))[None, :] - 1e-6).any():
+        return None
+    return out
+
+
 def render_arm(
     model: ArmModel, scene: ArmScene, joints_rad, rng: np.random.Generator
 ) -> np.ndarray:
@@ -244,13 +274,19 @@ def render_arm(
     cam = scene.camera
     if scene.background is None:
         scene.background = _background(scene)
-    img = scene.background.copy()
+    ss = max(1, int(scene.supersample))
+    h, w = scene.background.shape
+    if ss == 1:
+        img = scene.background.copy()
+    else:  # the arm alone on the fine grid, with its coverage
+        img = np.zeros((h * ss, w * ss), np.float32)
+        cover = np.zeros_like(img)
     zbuf = np.full(img.shape, np.inf, np.float32)
     T = cam.T_cam_base @ link_transforms(model, joints_rad)
     light = scene.light / np.linalg.norm(scene.light)
     light_cam = cam.T_cam_base[:3, :3] @ light
     fx, fy, cx, cy = cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]
-    h, w = img.shape
+    H, W = img.shape
     for k, solid in enumerate(model.solids):
         R, t = T[k][:3, :3], T[k][:3, 3]
         V = solid.vertices_m @ R.T + t
@@ -260,10 +296,12 @@ def render_arm(
             P = V[list(loop)]
             if n @ P.mean(axis=0) >= 0 or np.any(P[:, 2] <= 0.01):
                 continue  # facing away (or crossing the camera plane)
-            px = cam.project(P)
+            px = _pixel_centres_inside(cam.project(P) * ss + (ss - 1) / 2)  # fine grid
+            if px is None:
+                continue
             x0, y0 = np.floor(px.min(axis=0)).astype(int)
             x1, y1 = np.ceil(px.max(axis=0)).astype(int)
-            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W - 1), min(y1, H - 1)
             if x1 < x0 or y1 < y0:
                 continue
             mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
@@ -272,12 +310,18 @@ def render_arm(
             if len(yy) == 0:
                 continue
             u, v = xx + x0, yy + y0
-            ndotr = n[0] * (u - cx) / fx + n[1] * (v - cy) / fy + n[2]
+            uc, vc = (u - (ss - 1) / 2) / ss, (v - (ss - 1) / 2) / ss  # camera pixels
+            ndotr = n[0] * (uc - cx) / fx + n[1] * (vc - cy) / fy + n[2]
             z = (n @ P[0]) / ndotr
             closer = z < zbuf[v, u]
             shade = albedo * (0.3 + 0.7 * max(0.0, float(n @ light_cam)))  # toward the light
             img[v[closer], u[closer]] = shade
             zbuf[v[closer], u[closer]] = z[closer]
+            if ss > 1:
+                cover[v[closer], u[closer]] = 1.0
+    if ss > 1:
+        share = cv2.resize(cover, (w, h), interpolation=cv2.INTER_AREA)
+        img = scene.background * (1 - share) + cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     if scene.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px)
     if scene.noise_std > 0:

@@ -355,3 +355,34 @@ def test_a_simulated_excursion_is_caught_within_a_frame_and_the_arm_stops():
     # from the plan's first frames up to the fault, not the stopped arm's later pose
     plan = np.array([traj.at(i / 30) for i in range(fault)])
     assert np.degrees(np.abs(plan - rec).max(axis=1).min()) < 2.0
+
+
+def test_the_renderer_fills_the_pixels_whose_centres_are_inside_a_face():
+    """cv2.fillPoly also fills pixels up to half a pixel outside a polygon: drawn as it
+    was, every face of the arm came out about half a pixel fatter than its model. Over
+    random rectangles, the drawn area less the area of pixel centres inside, per unit of
+    perimeter, is the mean outward offset of the drawn edges (px)."""
+    import cv2
+
+    from drivers.sim.arm import _pixel_centres_inside
+
+    def filled(px):
+        mask = np.zeros((80, 80), np.uint8)
+        cv2.fillPoly(mask, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        return mask.astype(bool)
+
+    v, u = np.mgrid[0:80, 0:80]
+    naive, fixed = [], []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        c, a = rng.uniform(30, 50, 2), rng.uniform(0, math.pi)
+        hx, hy = rng.uniform(6, 18, 2)
+        R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        poly = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) @ R.T + c
+        local = (np.stack([u, v], axis=-1) - c) @ R  # pixel centres in the rectangle's frame
+        inside = np.count_nonzero((np.abs(local[..., 0]) < hx) & (np.abs(local[..., 1]) < hy))
+        perimeter = 4 * (hx + hy)
+        naive.append((np.count_nonzero(filled(poly)) - inside) / perimeter)
+        fixed.append((np.count_nonzero(filled(_pixel_centres_inside(poly))) - inside) / perimeter)
+    assert np.mean(naive) > 0.3  # the old drawing
+    assert abs(np.mean(fixed)) < 0.05, np.mean(fixed)
