@@ -7,7 +7,9 @@ OpenCV is pinned to one thread; frames come from a recorded approach.
 
 from __future__ import annotations
 
+import csv
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -22,16 +24,47 @@ from tracking.sequence import load_sequence
 from tracking.template import WIDE_SEARCH, TemplateTracker, TrackerGroup, TrackerParams
 
 REPEATS = 5
+ROOT = Path(__file__).resolve().parents[2]
+PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
 
 
 def frames(seq, n=90):
     return [(seq.image(i), float(seq.truth.time_s[i])) for i in range(min(n, len(seq.frame_paths)))]
 
 
+def peer_line(seq_dir: Path, ours_ms: float) -> None:
+    """OpenCV's trackers on the same frames, timed right after ours (in the peer venv, the
+    contrib build): this VM's speed drifts by up to 2x, so the goal (0.5 ms, set when
+    KCF took about 2 ms here) is read as a ratio measured in the same run."""
+    if not PEER_PYTHON.exists():
+        print("\n(no .venv-peers: `make eval` builds it; the peers' times are skipped)")
+        return
+    out = seq_dir.parent / "peers"
+    subprocess.run(
+        [str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir), str(out)],
+        check=True,
+        cwd=ROOT,
+        env={"PYTHONPATH": str(ROOT)},
+    )
+    times = {}
+    for name in ("KCF", "CSRT"):
+        with (out / f"{name}.csv").open(newline="") as f:
+            times[name] = statistics.median(
+                float(r["time_ms"]) for r in list(csv.DictReader(f))[1:]
+            )
+    kcf, csrt = times["KCF"], times["CSRT"]
+    print(
+        f"\nSame frames, just after: KCF {kcf:.2f} ms, CSRT {csrt:.2f} ms per frame on the"
+        f" panorama; the 40x40 cycle is {ours_ms / kcf:.3f} of KCF's (the goal, 0.5 ms when"
+        f" KCF took about 2 ms: 0.25) and {ours_ms / csrt:.3f} of CSRT's (16 ms: 0.031)"
+    )
+
+
 def main() -> int:
     cv2.setNumThreads(1)
     tmp = Path(tempfile.mkdtemp())
-    seq = load_sequence(record("smooth_approach", tmp / "sa", duration_s=6.0, progress=False))
+    seq_dir = record("smooth_approach", tmp / "sa", duration_s=6.0, progress=False)
+    seq = load_sequence(seq_dir)
     imgs = frames(seq)
     bank = ViewBank(seq.camera)
     lut = ViewLUT.build(seq.camera, seq.init.view)
@@ -56,10 +89,13 @@ def main() -> int:
                     ph.append(st.phase_s)
                     tot.append(st.time_s)
             m = np.median(np.array(ph), axis=0) * 1000
+            if size == 40 and cap == 40:
+                cycle_40 = statistics.median(tot) * 1000
             print(
                 f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
                 f" {statistics.median(tot) * 1000:.3f} |"
             )
+    peer_line(seq_dir, cycle_40)
     print("\nSeveral templates on the same frames (TrackerGroup)\n")
     print("| templates | ms per frame (median) | tracks per second | share tracking |")
     print("|---|---|---|---|")

@@ -25,6 +25,7 @@ PEERS = {"CSRT": "TrackerCSRT", "KCF": "TrackerKCF", "MIL": "TrackerMIL"}
 
 
 def main(argv: list[str]) -> int:
+    cv2.setNumThreads(1)  # one core, as ours is timed
     seq = load_sequence(argv[0])
     out = Path(argv[1])
     out.mkdir(parents=True, exist_ok=True)
