@@ -207,8 +207,10 @@ class MonitorRoom:
             self._say(f"{self.now():.1f} s: STOP pressed, but no machine is attached to stop")
             return
         self.monitor.machine.stop(self.now())
-        self._motion_changed.set()
-        self._say(f"{self.now():.1f} s: arm stopped ({why})")
+        if self.arm is not None:  # the watched arm itself stopped: its motion changed
+            self._motion_changed.set()
+        what = "arm" if self.arm is not None else "machine"
+        self._say(f"{self.now():.1f} s: {what} stopped ({why})")
 
     def acknowledge(self) -> bool:
         ok = self.monitor.acknowledge()
@@ -293,8 +295,14 @@ class MonitorRoom:
         est = self.tracker.step(img, t)
         event = self.monitor.observe(t, est)
         if event is not None:
-            self.tracker.machine_stopped()
-            self._say(f"{t:.1f} s: FAULT: " + "; ".join(event.reasons) + " — arm stopped")
+            if self.arm is not None:  # a stopped arm stops moving; one only watched may not
+                self.tracker.machine_stopped()
+            tail = (
+                "arm stopped"
+                if self.arm is not None
+                else ("machine stopped" if event.stop_sent else "no machine attached to stop")
+            )
+            self._say(f"{t:.1f} s: FAULT: " + "; ".join(event.reasons) + f" — {tail}")
         with self._lock:
             self._image, self._estimate, self._truth = img, est, q
             truth = np.full(self.model.dof, np.nan) if q is None else q.copy()
