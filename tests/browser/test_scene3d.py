@@ -117,10 +117,18 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     )
     assert np.linalg.norm(np.asarray(client.camera.position) - board_home) > 1000
 
-    # the hand lets the orbit come to rest before it unticks the box: once (in a full
-    # run, drags of 4 moves) the board did not come back within 10 s of an untick made
-    # while the camera still glided
+    # the hand lets the orbit come to rest before it unticks the box
     assert _comes_to_rest(client, 10.0)
     _set_3d(page, ui, client, False)
-    assert wait_for(lambda: np.allclose(client.camera.position, board_home, atol=1e-3), 10)
+
+    # back on the board, fitted to the canvas as it is now (its aspect may have changed
+    # since the start: the panel's width moves with what it shows)
+    def home_now():
+        return np.array([0.0, 0.0, -ui.layout.fit_distance(client.camera.aspect)])
+
+    assert wait_for(lambda: np.allclose(client.camera.position, home_now(), atol=1e-3), 10), (
+        client.camera.position,
+        home_now(),
+        client.camera.aspect,
+    )
     assert ui.errors == 0, ui.last_error
