@@ -292,22 +292,23 @@ def test_bad_installation_files_are_refused_with_the_reason(tmp_path, film):
         load_installation(write("{nope"))
     with pytest.raises(InstallationError, match="cannot read"):
         load_installation(tmp_path / "missing.json")
-    bad_k = json.loads(json.dumps(good))
-    bad_k["camera"]["K"] = [[0, 0, 320], [0, 0, 240], [0, 0, 1]]
-    with pytest.raises(InstallationError, match="fx, fy > 0"):
-        load_installation(write(bad_k))
-    bad_d = json.loads(json.dumps(good))
-    bad_d["camera"]["distortion"] = [0.1, 0.2, 0.3]
-    with pytest.raises(InstallationError, match="coefficients"):
-        load_installation(write(bad_d))
-    no_board = json.loads(json.dumps(good))
-    del no_board["board"]
-    with pytest.raises(InstallationError, match="board"):
-        load_installation(write(no_board))
-    skew = json.loads(json.dumps(good))
-    skew["board"]["column_dir"] = [1, 1, 0]
-    with pytest.raises(InstallationError, match="perpendicular"):
-        load_installation(write(skew))
+
+    def spoiled(section, key, value):  # the good file with one field changed (None: gone)
+        doc = json.loads(json.dumps(good))
+        if key is None:
+            del doc[section]
+        else:
+            doc[section][key] = value
+        return doc
+
+    for section, key, value, reason in (
+        ("camera", "K", [[0, 0, 320], [0, 0, 240], [0, 0, 1]], "fx, fy > 0"),
+        ("camera", "distortion", [0.1, 0.2, 0.3], "coefficients"),
+        ("board", None, None, "board"),
+        ("board", "column_dir", [1, 1, 0], "perpendicular"),
+    ):
+        with pytest.raises(InstallationError, match=reason):
+            load_installation(write(spoiled(section, key, value)))
 
 
 def test_intrinsics_from_an_opencv_calibration_file(tmp_path, film):
