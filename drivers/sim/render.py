@@ -17,8 +17,6 @@ from drivers.sim.world import Surface, World
 from tracking.frames import Pose
 from tracking.omnicam import Camera, UnifiedCamera, pixel_ray_grid
 
-_EDGE_SAMPLES = 12
-
 
 @dataclass(frozen=True)
 class ImagingEffects:
@@ -27,6 +25,23 @@ class ImagingEffects:
     noise_std: float = 2.0
     gain: float = 1.0
     blooming: bool = True
+
+
+_MAP_COLS = 512  # remap maps are 2-D: the ground pixels go through in rows this long
+
+
+@dataclass(frozen=True)
+class _GroundGeometry:
+    """What the sky and ground need that depends only on the camera's tilt and height."""
+
+    key: tuple
+    sky: np.ndarray  # (H, W) uint8
+    box: tuple[int, int, int, int] | None  # pixels below the horizon, or None
+    below_u8: np.ndarray | None  # (h, w) of the box
+    t_box: np.ndarray | None  # (h, w) float32: range to the ground along each ray (m)
+    rays: np.ndarray | None  # (N, 1, 3) float32: ground rays by level, camera frame
+    ts: np.ndarray | None  # (N,) float32: range times texels per metre at the level
+    levels: tuple  # (level, start, n, n_padded, flat image indices)
 
 
 class RayCaster:
@@ -45,6 +60,7 @@ class RayCaster:
         self._image = np.empty((H, W), np.uint8)
         self._noise = np.empty((H, W), np.int16)
         cv2.setRNGSeed(seed)
+        self._ground: _GroundGeometry | None = None
 
     # ------------------------------------------------------------------ per frame
     def render(
@@ -58,8 +74,9 @@ class RayCaster:
         self._sky_and_ground(R_wc, C, depth, img)
         surfaces = self.world.surfaces_at(t_s)
         R_cw = R_wc.T.astype(np.float64)
-        for s in surfaces:
-            self._draw_surface(s, R_cw, C, depth, img)
+        for s, box in zip(surfaces, self._boxes(surfaces, R_cw, C), strict=True):
+            if box is not None:
+                self._draw_surface(s, box, R_cw, C, depth, img)
         bloom = None
         if self.world.sun_direction is not None:
             bloom = self._sun(R_cw, depth, img, effects.blooming)
@@ -79,28 +96,55 @@ class RayCaster:
     def _sky_and_ground(
         self, R_wc: np.ndarray, C: np.ndarray, depth: np.ndarray, img: np.ndarray
     ) -> None:
+        g = self._ground_geometry(R_wc, C)
+        img[...] = g.sky
+        if g.box is None:
+            return
+        x0, y0, x1, y1 = g.box
+        cv2.copyTo(g.t_box, g.below_u8, depth[y0:y1, x0:x1])
+        tex = self.world.ground.texture
+        ppm = self.world.ground.texture_scale[0]
+        rw = cv2.transform(g.rays, R_wc)  # (N, 1, 3): the ground rays, in world axes
+        flat = img.reshape(-1)
+        for k, start, n, n_pad, idx in g.levels:
+            scale = 0.5**k
+            h, wd = tex.levels[k].shape
+            ox = np.float32((C[0] * ppm * scale) % wd - 0.5)
+            oy = np.float32((C[1] * ppm * scale) % h - 0.5)
+            ts = g.ts[start : start + n_pad]
+            mx = (ts * rw[start : start + n_pad, 0, 0] + ox).reshape(-1, _MAP_COLS)
+            my = (ts * rw[start : start + n_pad, 0, 1] + oy).reshape(-1, _MAP_COLS)
+            vals = cv2.remap(tex.levels[k], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            flat[idx] = vals.reshape(-1)[:n]
+
+    def _ground_geometry(self, R_wc: np.ndarray, C: np.ndarray) -> _GroundGeometry:
+        """Sky, ground depth and the ground pixels grouped by texture level: they depend
+        only on the camera's tilt (the world's up axis in the camera) and height, so a
+        vehicle on flat ground builds them once; yaw and position change only the
+        texture coordinates."""
+        key = (R_wc[2].tobytes(), float(C[2]))
+        if self._ground is not None and self._ground.key == key:
+            return self._ground
         w = self.world
         # sky: brightness by world elevation, whole image
         rz = cv2.transform(self.rays, R_wc[2:3]).reshape(self.mask.shape)
         sky = np.maximum(rz, np.float32(0)) * np.float32(w.sky_zenith - w.sky_horizon) + np.float32(
             w.sky_horizon
         )
-        img[...] = sky.astype(np.uint8)
+        sky = sky.astype(np.uint8)
         x0, y0, x1, y1 = self._ground_bbox(R_wc)
-        rw = cv2.transform(self.rays[y0:y1, x0:x1], R_wc)
-        rz = rw[..., 2]
+        rays_box = self.rays[y0:y1, x0:x1]
+        rz = cv2.transform(rays_box, R_wc)[..., 2]
         below = rz < -1e-4
         if not below.any():
-            return
+            self._ground = _GroundGeometry(key, sky, None, None, None, None, None, ())
+            return self._ground
         # distance along the ray to the plane z = 0, capped so coordinates stay bounded
         tex = w.ground.texture
         ppm = w.ground.texture_scale[0]
         top = len(tex.levels) - 1
         t_max = np.float32(2.0 ** (top + 1) / (self.pixel_angle * ppm))
         t = np.minimum(np.float32(-C[2]) / np.minimum(rz, np.float32(-1e-6)), t_max)
-        dsub, isub = depth[y0:y1, x0:x1], img[y0:y1, x0:x1]
-        below_u8 = below.view(np.uint8)
-        cv2.copyTo(t, below_u8, dsub)
         # level of detail: footprint of one pixel in texels, one level per octave. On the
         # ground a pixel's footprint is stretched along the range by 1 / sin(depression):
         # taking the geometric mean of the two sides keeps the far ground from aliasing
@@ -110,24 +154,41 @@ class RayCaster:
         level = np.zeros(t.shape, np.uint8)
         for k in range(1, top + 1):
             level += (foot >= np.float32(2.0**k)).view(np.uint8)
-        level[~below] = 255
-        coarse = level[::8, ::8]
+        # the ground pixels ordered by level, each level padded to whole map rows
+        W = self.mask.shape[1]
+        by, bx = np.nonzero(below)
+        lv = level[by, bx]
+        order = np.argsort(lv, kind="stable")
+        by, bx, lv = by[order], bx[order], lv[order]
+        first = np.concatenate([[0], np.cumsum(np.bincount(lv, minlength=top + 1))])
+        levels, rays, ts = [], [], []
+        start = 0
         for k in range(top + 1):
-            ys, xs = np.nonzero(coarse == k)
-            if ys.size == 0:
+            s = slice(int(first[k]), int(first[k + 1]))
+            n = s.stop - s.start
+            if n == 0:
                 continue
-            a0, a1 = max(0, ys.min() * 8 - 8), min(t.shape[0], ys.max() * 8 + 9)
-            b0, b1 = max(0, xs.min() * 8 - 8), min(t.shape[1], xs.max() * 8 + 9)
-            scale = 0.5**k
-            h, wd = tex.levels[k].shape
-            ox = np.float32((C[0] * ppm * scale) % wd - 0.5)
-            oy = np.float32((C[1] * ppm * scale) % h - 0.5)
-            ts = t[a0:a1, b0:b1] * np.float32(ppm * scale)
-            mx = ts * rw[a0:a1, b0:b1, 0] + ox
-            my = ts * rw[a0:a1, b0:b1, 1] + oy
-            vals = cv2.remap(tex.levels[k], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-            sel = (level[a0:a1, b0:b1] == k).view(np.uint8)
-            cv2.copyTo(vals, sel, isub[a0:a1, b0:b1])
+            n_pad = -(-n // _MAP_COLS) * _MAP_COLS
+            r = np.zeros((n_pad, 1, 3), np.float32)
+            r[:n, 0] = rays_box[by[s], bx[s]]
+            tk = np.zeros(n_pad, np.float32)
+            tk[:n] = t[by[s], bx[s]] * np.float32(ppm * 0.5**k)
+            idx = (by[s] + y0) * W + (bx[s] + x0)
+            levels.append((k, start, n, n_pad, idx))
+            rays.append(r)
+            ts.append(tk)
+            start += n_pad
+        self._ground = _GroundGeometry(
+            key,
+            sky,
+            (x0, y0, x1, y1),
+            below.view(np.uint8),
+            t,
+            np.concatenate(rays),
+            np.concatenate(ts),
+            tuple(levels),
+        )
+        return self._ground
 
     def _ground_bbox(self, R_wc: np.ndarray) -> tuple[int, int, int, int]:
         """Pixel rectangle holding every ray that points below the world horizon."""
@@ -143,35 +204,45 @@ class RayCaster:
         x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 4
         return max(0, x0), max(0, y0), max(1, min(W, x1)), max(1, min(H, y1))
 
-    def _bbox(self, surface: Surface, R_cw: np.ndarray, C: np.ndarray):
-        """Pixel rectangle (x0, y0, x1, y1) holding the surface's image, or None."""
+    def _boxes(self, surfaces: list[Surface], R_cw: np.ndarray, C: np.ndarray) -> list:
+        """Per surface, the pixel rectangle (x0, y0, x1, y1) holding its image, or None
+        when it faces away or is off screen (all surfaces projected in one batch)."""
+        if not surfaces:
+            return []
         H, W = self.mask.shape
-        k = np.linspace(0.0, 1.0, _EDGE_SAMPLES)
-        c = surface.corners()
-        pts = np.concatenate([c[i] + np.outer(k, c[(i + 1) % 4] - c[i]) for i in range(4)])
+        pts = np.concatenate([s.outline_m for s in surfaces])
         cam = (pts - C) @ R_cw.T
-        if np.any(np.linalg.norm(cam, axis=1) < 1e-9):
-            return 0, 0, W, H
-        uv = self.camera.project(cam)
-        if not np.all(np.isfinite(uv)):
-            return 0, 0, W, H
-        x0, y0 = np.floor(uv.min(axis=0)).astype(int) - 2
-        x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 3
-        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return x0, y0, x1, y1
+        n = len(surfaces)
+        uv = self.camera.project(cam).reshape(n, -1, 2)
+        whole = ~np.isfinite(uv).all(axis=(1, 2))
+        whole |= (np.linalg.norm(cam, axis=1) < 1e-9).reshape(n, -1).any(axis=1)
+        uv[whole] = 0.0
+        lo = np.floor(uv.min(axis=1)).astype(int) - 2
+        hi = np.ceil(uv.max(axis=1)).astype(int) + 3
+        boxes = []
+        for s, (x0, y0), (x1, y1), w in zip(
+            surfaces, lo.tolist(), hi.tolist(), whole.tolist(), strict=True
+        ):
+            if (s.origin_m - C) @ s.normal >= 0:  # seen from behind
+                boxes.append(None)
+            elif w:
+                boxes.append((0, 0, W, H))
+            else:
+                x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+                boxes.append((x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None)
+        return boxes
 
     def _draw_surface(
-        self, s: Surface, R_cw: np.ndarray, C: np.ndarray, depth: np.ndarray, img: np.ndarray
+        self,
+        s: Surface,
+        box: tuple[int, int, int, int],
+        R_cw: np.ndarray,
+        C: np.ndarray,
+        depth: np.ndarray,
+        img: np.ndarray,
     ) -> None:
         n = s.normal
         d = s.origin_m - C
-        if d @ n >= 0:  # seen from behind
-            return
-        box = self._bbox(s, R_cw, C)
-        if box is None:
-            return
         x0, y0, x1, y1 = box
         M = np.stack([R_cw @ s.u_axis, R_cw @ s.v_axis, R_cw @ n]).astype(np.float32)
         uvn = cv2.transform(self.rays[y0:y1, x0:x1], M)  # ray . u, ray . v, ray . n
@@ -194,7 +265,7 @@ class RayCaster:
         if not hit.any():
             return
         su, sv = s.texture_scale
-        foot = float(np.percentile(t[hit][::7], 25)) * self.pixel_angle * max(su, sv)
+        foot = _lower_quartile(t[hit][::7]) * self.pixel_angle * max(su, sv)
         k = int(np.clip(math.floor(math.log2(max(foot, 1.0))), 0, len(s.texture.levels) - 1))
         scale = 0.5**k
         # texel i covers [i, i+1) of the continuous coordinate: its centre is i + 0.5
@@ -228,3 +299,14 @@ class RayCaster:
             hw = self.world.sun_bloom_half_width_px
             return max(0, ui - hw), min(W, ui + hw + 1)
         return None
+
+
+def _lower_quartile(x: np.ndarray) -> float:
+    """np.percentile(x, 25) (linear interpolation) by one partition: the renderer asks
+    for it once per surface per frame, and percentile's own overhead was most of that."""
+    q = 0.25 * (x.size - 1)
+    i = int(q)
+    j = min(i + 1, x.size - 1)
+    part = np.partition(x, (i, j))
+    a, b = float(part[i]), float(part[j])
+    return a + (b - a) * (q - i)

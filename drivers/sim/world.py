@@ -49,6 +49,9 @@ class Texture:
         return self.levels[0].shape
 
 
+OUTLINE_SAMPLES = 12  # per edge
+
+
 @dataclass(frozen=True, eq=False)
 class Surface:
     """A textured rectangle: origin is its lower-left corner seen from the front.
@@ -72,6 +75,14 @@ class Surface:
     @functools.cached_property
     def normal(self) -> np.ndarray:  # asked for per ray batch: computed once
         return np.cross(self.u_axis, self.v_axis)
+
+    @functools.cached_property
+    def outline_m(self) -> np.ndarray:
+        """(4 * OUTLINE_SAMPLES, 3): points along the four edges (world, m), for the
+        renderer's screen rectangle (sampled: under the omnicam a straight edge curves)."""
+        k = np.linspace(0.0, 1.0, OUTLINE_SAMPLES)
+        c = self.corners()
+        return np.concatenate([c[i] + np.outer(k, c[(i + 1) % 4] - c[i]) for i in range(4)])
 
     @property
     def texture_scale(self) -> tuple[float, float]:

@@ -129,11 +129,17 @@ def noise_sweep(trials: int, rng) -> list[str]:
         P = top if planar else CORNERS_5
         label = "4 top corners (planar)" if planar else "5 corners"
         views = [random_view(rng) for _ in range(trials)]
+        Rt = [(R @ R_bp, R @ np.array([0, 0.3, 0]) + t) if planar else (R, t) for R, t in views]
+        for sigma in (0.5, 1.0, 2.0):
+            rot, pos = cramer_rao(Rt, P, sigma)
+            lines.append(
+                f"| {label} | Cramér-Rao bound | {sigma} | {np.mean(rot):.3f} |"
+                f" {np.mean(pos):.3g} | {np.median(pos):.2f} | – | – |"
+            )
         for name, solve in solvers(planar).items():
             for sigma in (0.5, 1.0, 2.0):
                 rot, pos, gross, failed = [], [], 0, 0
-                for R, t in views:
-                    Rm, tm = (R @ R_bp, R @ np.array([0, 0.3, 0]) + t) if planar else (R, t)
+                for Rm, tm in Rt:
                     p = project(Rm, tm, P) + rng.normal(0, sigma, (len(P), 2))
                     try:
                         Re, te = solve(P.astype(np.float64), p.astype(np.float64))
@@ -154,6 +160,35 @@ def noise_sweep(trials: int, rng) -> list[str]:
                     f" | {gross / trials:.1%} | {failed / trials:.1%} |"
                 )
     return lines
+
+
+def pose_jacobian(R: np.ndarray, t: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(2n, 6): how the n image points (px) move per radian of rotation (about the camera
+    axes, applied after R) and per metre of the camera centre (object frame)."""
+    c = -R.T @ t
+
+    def pixels(x):
+        Rx = cv2.Rodrigues(x[:3])[0] @ R
+        return project(Rx, -Rx @ (c + x[3:]), P).ravel()
+
+    h = 1e-6
+    return np.stack([(pixels(e * h) - pixels(-e * h)) / (2 * h) for e in np.eye(6)], axis=1)
+
+
+def cramer_rao(views, P: np.ndarray, sigma_px: float, draws: int = 200):
+    """Per view, the errors (rotation deg, camera position cm) an unbiased solver at the
+    Cramér-Rao bound would make under Gaussian pixel noise sigma_px: the floor the table's
+    means are read against. Drawn from the bound's covariance with its own generator, so
+    the solvers' rows see the same noise with or without this row."""
+    g = np.random.default_rng(0)
+    rot, pos = [], []
+    for R, t in views:
+        J = pose_jacobian(R, t, P)
+        cov = sigma_px**2 * np.linalg.inv(J.T @ J)
+        d = g.multivariate_normal(np.zeros(6), cov, draws)
+        rot.extend(np.degrees(np.linalg.norm(d[:, :3], axis=1)))
+        pos.extend(np.linalg.norm(d[:, 3:], axis=1) * 100)
+    return np.array(rot), np.array(pos)
 
 
 def speed(rng) -> list[str]:

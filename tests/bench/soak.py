@@ -106,7 +106,7 @@ def main(argv=None) -> int:
     )
     print("|---|---|---|---|---|---|---|")
     print(
-        f"| {args.minutes:.0f} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
+        f"| {args.minutes:g} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
         f" {r['work_p50_ms']:.1f} ms | {r['work_max_ms']:.1f} ms | {r['dropped_records']} |"
         f" {r['ui_errors']} |"
     )
