@@ -15,7 +15,7 @@ import numpy as np
 
 from drivers.sim.world import Surface, World
 from tracking.frames import Pose
-from tracking.omnicam import Camera, UnifiedCamera, pixel_ray_grid
+from tracking.omnicam import Camera, PinholeCamera, UnifiedCamera, pixel_ray_grid
 
 
 @dataclass(frozen=True)
@@ -216,14 +216,23 @@ class RayCaster:
         uv = self.camera.project(cam).reshape(n, -1, 2)
         whole = ~np.isfinite(uv).all(axis=(1, 2))
         whole |= (np.linalg.norm(cam, axis=1) < 1e-9).reshape(n, -1).any(axis=1)
+        behind = np.zeros(n, bool)
+        if isinstance(self.camera, PinholeCamera):  # partly behind: clip, do not take all
+            for i in np.flatnonzero(whole):
+                front = _in_front_of_pinhole(cam.reshape(n, -1, 3)[i])
+                if len(front):
+                    uv[i] = self.camera.project(front)[np.arange(uv.shape[1]) % len(front)]
+                    whole[i] = not np.isfinite(uv[i]).all()
+                else:
+                    behind[i] = True
         uv[whole] = 0.0
         lo = np.floor(uv.min(axis=1)).astype(int) - 2
         hi = np.ceil(uv.max(axis=1)).astype(int) + 3
         boxes = []
-        for s, (x0, y0), (x1, y1), w in zip(
-            surfaces, lo.tolist(), hi.tolist(), whole.tolist(), strict=True
+        for s, (x0, y0), (x1, y1), w, b in zip(
+            surfaces, lo.tolist(), hi.tolist(), whole.tolist(), behind.tolist(), strict=True
         ):
-            if (s.origin_m - C) @ s.normal >= 0:  # seen from behind
+            if b or (s.origin_m - C) @ s.normal >= 0:  # behind the camera, or seen from behind
                 boxes.append(None)
             elif w:
                 boxes.append((0, 0, W, H))
@@ -299,6 +308,18 @@ class RayCaster:
             hw = self.world.sun_bloom_half_width_px
             return max(0, ui - hw), min(W, ui + hw + 1)
         return None
+
+
+def _in_front_of_pinhole(outline: np.ndarray, near_m: float = 1e-3) -> np.ndarray:
+    """The points of a closed outline (n, 3) (pinhole frame: x forward) in front of the
+    near plane x = near_m, with the outline's crossings of that plane: for a flat polygon
+    seen partly from behind, their images bound what is visible."""
+    nxt = np.roll(outline, -1, axis=0)
+    front = outline[:, 0] > near_m
+    cross = front != (nxt[:, 0] > near_m)
+    a, b = outline[cross], nxt[cross]
+    at = a + ((near_m - a[:, 0]) / (b[:, 0] - a[:, 0]))[:, None] * (b - a)
+    return np.concatenate([outline[front], at])
 
 
 def _lower_quartile(x: np.ndarray) -> float:
