@@ -45,6 +45,7 @@ from tracking.pose import (
 TARGET = load_box_target("posit_box")
 CORNERS_5 = TARGET.clicked_points_m
 F_PX, W, H = 500.0, 640, 480
+SIGMAS_PX = (0.5, 1.0, 2.0)
 C_PX = ((W - 1) / 2, (H - 1) / 2)
 # OpenCV camera axes (x right, y down, z forward) in the pinhole's frame (x forward, y left)
 R_PIN_CV = PINHOLE_FROM_CV
@@ -130,17 +131,22 @@ def noise_sweep(trials: int, rng) -> list[str]:
         label = "4 top corners (planar)" if planar else "5 corners"
         views = [random_view(rng) for _ in range(trials)]
         Rt = [(R @ R_bp, R @ np.array([0, 0.3, 0]) + t) if planar else (R, t) for R, t in views]
-        for sigma in (0.5, 1.0, 2.0):
+        # every solver gets the same noisy points (drawn once per sigma and view): with
+        # draws of its own, the solvers' means differed by Monte Carlo noise alone
+        noisy = {
+            sigma: [project(Rm, tm, P) + rng.normal(0, sigma, (len(P), 2)) for Rm, tm in Rt]
+            for sigma in SIGMAS_PX
+        }
+        for sigma in SIGMAS_PX:
             rot, pos = cramer_rao(Rt, P, sigma)
             lines.append(
                 f"| {label} | Cramér-Rao bound | {sigma} | {np.mean(rot):.3f} |"
                 f" {np.mean(pos):.3g} | {np.median(pos):.2f} | – | – |"
             )
         for name, solve in solvers(planar).items():
-            for sigma in (0.5, 1.0, 2.0):
+            for sigma in SIGMAS_PX:
                 rot, pos, gross, failed = [], [], 0, 0
-                for Rm, tm in Rt:
-                    p = project(Rm, tm, P) + rng.normal(0, sigma, (len(P), 2))
+                for (Rm, tm), p in zip(Rt, noisy[sigma], strict=True):
                     try:
                         Re, te = solve(P.astype(np.float64), p.astype(np.float64))
                     except (PoseError, cv2.error):

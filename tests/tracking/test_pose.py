@@ -173,3 +173,29 @@ def test_nearly_planar_targets_still_solve():
             ang = math.degrees(math.acos(min(1.0, (np.trace(est.R.T @ R) - 1) / 2)))
             fails += ang > 5
         assert fails <= 2, (wobble, fails)
+
+
+def test_refined_posit_reaches_the_cramer_rao_bound_of_the_box_experiment():
+    """The bound the pose table is read against: POSIT + refinement's scatter over many
+    noisy draws of one view matches the bound's covariance (an efficient solver), and a
+    solver that ignored part of the information (POSIT alone) sits above it."""
+    from tests.bench.pose_experiment import CORNERS_5, F_PX, pose_jacobian, project, random_view
+
+    rng = np.random.default_rng(3)
+    R, t = random_view(rng)
+    sigma = 0.5
+    J = pose_jacobian(R, t, CORNERS_5)
+    cov = sigma**2 * np.linalg.inv(J.T @ J)
+    bound_rms_cm = math.sqrt(np.trace(cov[3:, 3:])) * 100
+    c = -R.T @ t
+    refined, plain = [], []
+    for _ in range(400):
+        p = project(R, t, CORNERS_5) + rng.normal(0, sigma, (5, 2))
+        a = posit(CORNERS_5, p, F_PX)
+        b = refine(a, CORNERS_5, p, F_PX)
+        plain.append(np.sum((-a.R.T @ a.t - c) ** 2))
+        refined.append(np.sum((-b.R.T @ b.t - c) ** 2))
+    refined_rms_cm = math.sqrt(np.mean(refined)) * 100
+    plain_rms_cm = math.sqrt(np.mean(plain)) * 100
+    assert 0.85 < refined_rms_cm / bound_rms_cm < 1.15, (refined_rms_cm, bound_rms_cm)
+    assert plain_rms_cm > refined_rms_cm
