@@ -129,7 +129,7 @@ class Session:
         air = vehicle.capabilities.kind == "air"
         self.mode = "servo"
         self.waypoint_mode = WaypointMode(
-            camera.model, self.bank, air, camera_height_m, waypoints or WaypointParams()
+            camera.model, air, camera_height_m, waypoints or WaypointParams()
         )
         self.map_mode = MapMode(air, map_params or MapParams())
         self._poses: deque[tuple[float, Pose, Frame]] = deque()  # (stamp, odometry pose, frame)

@@ -100,7 +100,11 @@ CHI2_2DOF_99 = 9.21
 
 
 def refine_ground_point(
-    mean_m: np.ndarray, cov_m2: np.ndarray, meas_m: np.ndarray, meas_cov_m2: np.ndarray
+    mean_m: np.ndarray,
+    cov_m2: np.ndarray,
+    meas_m: np.ndarray,
+    meas_cov_m2: np.ndarray,
+    precision_gain: float = 2.0,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """A new measurement of a ground point (world xy, m) against its estimate.
 
@@ -109,12 +113,15 @@ def refine_ground_point(
     onto something else must not move a waypoint). Successive measurements by one
     tracker share its errors, so they are not averaged as if independent (that makes the
     estimate overconfident in a bias): the more precise of the two is kept, which is the
-    newer one as the vehicle closes in, since precision grows as range^-2.
+    newer one as the vehicle closes in, since precision grows as range^-2. A measurement
+    replaces the estimate only when its variance (trace) is under 1 / precision_gain of
+    the estimate's: one about as good would swap one error for another, and at long
+    range a wrong match can be that good.
     """
     innovation = meas_m - mean_m
     d2 = float(innovation @ np.linalg.solve(cov_m2 + meas_cov_m2, innovation))
     if d2 > CHI2_2DOF_99:
         return None
-    if np.trace(meas_cov_m2) < np.trace(cov_m2):
+    if np.trace(meas_cov_m2) * precision_gain < np.trace(cov_m2):
         return meas_m.copy(), meas_cov_m2.copy()
     return mean_m, cov_m2

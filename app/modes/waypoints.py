@@ -4,15 +4,16 @@ flat ground (tracking/ground.py) and driven through in order.
 
 A waypoint is kept in the map frame (odometry corrected by scan matching) with a
 covariance. A far click is poorly known along its range (the error grows as range^2 /
-camera height). With `refine` (off by default: measured, it made the stop worse, see the
-README) each click also starts a small template tracker on the ground at the clicked
-pixel (the servo tracker, reused);
-every frame it still tracks, the point is back-projected again from the vehicle's new
-pose, gated at chi^2's 99 % (tracking/ground.py refine_ground_point). The closer the
-vehicle, the better the measurement, so the vehicle should stop where the operator
-pointed even when the ground under the click was not level or the wheels slipped.
-Odometry drift is carried as growth of the covariance, so a fresh close measurement
-wins over the stale far click. (Measured in `make waypoints`: see the README.)
+camera height), and the wheels slip on the way. With `refine` the ground around the
+click is resampled from the click's own image onto a grid on the ground
+(tracking/ground_patch.py); every frame the same ground is resampled about the
+waypoint's estimate from the vehicle's new pose and the click's patch is found in it by
+normalised correlation. Where it is found is a new measurement of the clicked point,
+relative to the vehicle now, gated at chi^2's 99 % (refine_ground_point): the closer the
+vehicle, the better the measurement, so the vehicle stops where the operator pointed
+even when the wheels slipped. The reference is always the click's image, so errors do
+not accumulate. Odometry drift is carried as growth of the covariance, so a fresh close
+measurement wins over the stale far click. (Measured in `make waypoints`: see the README.)
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from app.modes import ModeOutput, view_towards
+from app.modes import ModeOutput
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from drivers.base import STOP, Telemetry
 from drivers.camera import Frame
@@ -34,32 +35,31 @@ from tracking.ground import (
     ground_z_under,
     refine_ground_point,
 )
-from tracking.omnicam import Camera, ViewBank, ViewLUT, VirtualView
-from tracking.template import TemplateTracker, TrackerParams
-
-GROUND_TRACKER = TrackerParams(
-    template_px=32,
-    recover_for_s=1.0,
-    wide_search_for_s=0.5,
-    min_correlation=0.6,
-    max_residual=2.0,
-    max_growth=0.1,
-    max_aspect_change=0.1,
+from tracking.ground_patch import (
+    GroundGrid,
+    blur_along,
+    find_patch,
+    footprint_along_m,
+    sample_ground,
 )
+from tracking.omnicam import Camera
+
+LEVEL_TAU_S = 1.0  # smoothing of the ground level: a washboard's wave passes in under that
 
 
 @dataclass(frozen=True)
 class WaypointParams:
     max_range_m: float = 15.0
     click_sigma_rad: float = math.radians(0.35)  # about one panorama pixel
-    track_sigma_rad: float = math.radians(0.3)
+    match_sigma_rad: float = math.radians(0.3)  # of a direction found by the ground match
     odometry_error_per_m: float = 0.05  # dead reckoning's error (m) per metre driven, 1 sigma
-    # off by default: measured (make waypoints) it moved the stop further from the click
-    # (median 0.13 -> 0.33 m on flat ground): the ground tracker drifts on the texture
-    refine: bool = False
-    box_px: int = 31  # the ground template's side in the view, at most
-    max_trackers: int = 6
-    lost_after_s: float = 1.0  # a ground tracker not tracking this long is dropped
+    refine: bool = True
+    cell_m: float = 0.02  # the ground grid's cell
+    template_half_m: float = 0.5  # the clicked ground patch: 1 m square
+    search_m: tuple[float, float] = (0.15, 0.5)  # searched about the estimate: 3 sigma, clamped
+    min_score: float = 0.6  # normalised correlation of a match
+    max_refined: int = 6  # waypoints refined at once
+    lost_after_s: float = 1.0  # not found again this long: shown untracked (still searched)
     footprint_m: float = 0.35  # the ground vehicle's half width and nose, from its centre
     stop_m: float = 0.25  # a scan return this close before the nose stops the drive
     follow: FollowParams = FollowParams()
@@ -87,8 +87,10 @@ class Waypoint:
 
 @dataclass
 class _Refiner:
-    tracker: TemplateTracker
-    last_tracked_s: float
+    template: np.ndarray  # the click's ground patch, as the click's image saw it
+    grid: GroundGrid  # where it lies
+    click_footprint_m: float  # ground one pixel covered along the range at the click
+    last_found_s: float
 
 
 class WaypointMode:
@@ -97,13 +99,11 @@ class WaypointMode:
     def __init__(
         self,
         camera: Camera,
-        bank: ViewBank,
         air: bool,
         camera_height_m: float = 0.6,
         params: WaypointParams = WaypointParams(),
     ) -> None:
         self.camera = camera
-        self.bank = bank
         self.air = air
         self.camera_height_m = camera_height_m
         self.params = params
@@ -112,6 +112,8 @@ class WaypointMode:
         self._count = 0
         self._last_pose: Pose | None = None
         self.altitude_m: float | None = None  # the quadrotor holds the altitude of the start
+        self._level_m: float | None = None  # smoothed ground level under the vehicle (m)
+        self._level_stamp_s: float | None = None
 
     # ------------------------------------------------------------- points
     @property
@@ -134,8 +136,8 @@ class WaypointMode:
         self._count += 1
         wp = Waypoint(self._count, gp.xy_m, gp.cov_m2, gp.xy_m.copy(), gp.range_m)
         self._points.append(wp)
-        if p.refine and frame is not None and len(self._refiners) < p.max_trackers:
-            refiner = self._start_tracker(azimuth_rad, elevation_rad, pose, frame)
+        if p.refine and frame is not None and len(self._refiners) < p.max_refined:
+            refiner = self._start_refiner(gp.xy_m, pose, frame)
             if refiner is not None:
                 self._refiners[wp.number] = refiner
                 self._points[-1] = replace(wp, tracking=True)
@@ -156,32 +158,37 @@ class WaypointMode:
         self._refiners.clear()
         self.altitude_m = None
 
-    def _start_tracker(self, az: float, el: float, pose: Pose, frame: Frame) -> _Refiner | None:
-        view = view_towards(az, el)
-        lut = ViewLUT.build(self.camera, view)
-        cx, cy = view.direction_to_pixel_fast(az, el)
-        # the box stays below the horizon: the sky and far walls above a far ground point
-        # move differently from it as the vehicle drives
-        horizon_rows = self._rows_to_horizon(view, pose, cx, cy)
-        half_w = self.params.box_px // 2
-        half_h = int(min(half_w, horizon_rows - 2))
-        if half_h < 4:
+    def _start_refiner(self, xy_m: np.ndarray, pose: Pose, frame: Frame) -> _Refiner | None:
+        p = self.params
+        along = xy_m - pose.position_m[:2]
+        along = along / max(float(np.hypot(*along)), 1e-9)
+        grid = GroundGrid(xy_m.copy(), along, round(p.template_half_m / p.cell_m), p.cell_m)
+        gz = self.ground_z(pose)
+        template = sample_ground(frame.image, self.camera, pose, gz, grid)
+        if template is None or float(template.std()) < 1.0:  # not all seen, or featureless
             return None
-        box = (cx - half_w, cy - half_h, 2 * half_w, 2 * half_h)
-        tracker = TemplateTracker(self.camera, GROUND_TRACKER, self.bank)
-        try:
-            tracker.start(frame.image, lut, box, frame.stamp_s)
-        except ValueError:  # too near the view's edge, or outside the mirror
-            return None
-        return _Refiner(tracker, frame.stamp_s)
+        fp = footprint_along_m(pose, xy_m, gz, self.camera.nominal_pixel_angle_rad())
+        return _Refiner(template, grid, fp, frame.stamp_s)
 
-    def _rows_to_horizon(self, view: VirtualView, pose: Pose, cx: float, cy: float) -> float:
-        """View rows from (cx, cy) up to where its column meets the level horizon."""
-        rows = np.arange(int(cy), -1, -1, dtype=np.float64)
-        rays = view.pixel_to_ray(np.stack([np.full_like(rows, cx), rows], axis=-1))
-        up = (rays @ pose.rotation.T)[:, 2]  # world z of each ray
-        above = np.flatnonzero(up > -math.sin(math.radians(0.5)))
-        return float(cy - rows[above[0]]) if len(above) else float(cy)
+    def _find_again(self, r: _Refiner, w: Waypoint, image: np.ndarray, pose: Pose):
+        """The clicked ground found about the waypoint's estimate in a new image: its world
+        xy (m), or None when it is not fully in view or not found."""
+        p = self.params
+        margin_m = min(max(3.0 * w.sigma_m, p.search_m[0]), p.search_m[1])
+        margin = round(margin_m / p.cell_m)
+        grid = r.grid.moved(w.xy_m, r.grid.half_cells + margin)
+        gz = self._level_m
+        search = sample_ground(image, self.camera, pose, gz, grid)
+        if search is None:
+            return None
+        # the far click saw the ground smeared along the range: smear the nearer view alike
+        fp = footprint_along_m(pose, w.xy_m, gz, self.camera.nominal_pixel_angle_rad())
+        smear = math.sqrt(max(r.click_footprint_m**2 - fp**2, 0.0))
+        search = blur_along(search, 0.4 * smear / p.cell_m)
+        offset, score = find_patch(r.template, search)
+        if score < p.min_score or np.max(np.abs(offset)) > margin - 1:  # weak, or at the edge
+            return None
+        return grid.to_world(offset)
 
     # ------------------------------------------------------------- each frame
     def observe(self, frame: Frame | None, telemetry: Telemetry) -> None:
@@ -200,32 +207,45 @@ class WaypointMode:
                 grown.append(replace(w, cov_m2=w.cov_m2 + np.eye(2) * var, driven_m=d))
             self._points = grown
         self._last_pose = pose
+        # the ground level the refinement assumes: the ground under the vehicle, smoothed.
+        # Its own bounce on rough ground would move a far point along its range (at 8 m,
+        # 5 cm of level is 0.6 m), while near the point the ground under the vehicle is
+        # the best guess of the ground under the point
+        z = self.ground_z(pose)
+        if self._level_m is None or self._level_stamp_s is None:
+            self._level_m = z
+        else:
+            a = 1.0 - math.exp(-max(telemetry.stamp_s - self._level_stamp_s, 0.0) / LEVEL_TAU_S)
+            self._level_m += a * (z - self._level_m)
+        self._level_stamp_s = telemetry.stamp_s
         if frame is None or not self._refiners:
             return
-        gz = self.ground_z(pose)
         for i, w in enumerate(self._points):
             r = self._refiners.get(w.number)
             if r is None:
                 continue
-            st = r.tracker.update(frame.image, frame.stamp_s, telemetry.yaw_rate_rad_s)
-            if not st.tracking:
-                if frame.stamp_s - r.last_tracked_s > self.params.lost_after_s:
-                    del self._refiners[w.number]
-                    self._points[i] = replace(w, tracking=False)
+            xy = self._find_again(r, w, frame.image, pose)
+            if xy is None:
+                seen = frame.stamp_s - r.last_found_s <= self.params.lost_after_s
+                if w.tracking != seen:
+                    self._points[i] = replace(w, tracking=seen)
                 continue
-            r.last_tracked_s = frame.stamp_s
+            r.last_found_s = frame.stamp_s
+            if not w.tracking:
+                w = self._points[i] = replace(w, tracking=True)
+            gz = self._level_m
             try:
+                az, el = ground_direction(pose, xy, gz)
                 gp = ground_point(
-                    pose,
-                    st.azimuth_rad,
-                    st.elevation_rad,
-                    gz,
-                    self.params.max_range_m * 1.5,
-                    self.params.track_sigma_rad,
+                    pose, az, el, gz, self.params.max_range_m * 1.5, self.params.match_sigma_rad
                 )
             except GroundPointError:
                 continue
-            fused = refine_ground_point(w.xy_m, w.cov_m2, gp.xy_m, gp.cov_m2)
+            # the click's patch is only as sharp along its range as the click's pixel was
+            # there: a match finds its place along that axis to about half a pixel
+            along = r.grid.along
+            cov = gp.cov_m2 + np.outer(along, along) * (0.5 * r.click_footprint_m) ** 2
+            fused = refine_ground_point(w.xy_m, w.cov_m2, gp.xy_m, cov)
             if fused is not None and fused[0] is not w.xy_m:  # the measurement was kept
                 self._points[i] = replace(
                     w, xy_m=fused[0], cov_m2=fused[1], refinements=w.refinements + 1, driven_m=0.0

@@ -231,14 +231,13 @@ def test_a_map_drive_through_the_session_goes_around_an_obstacle():
 
 def test_the_quadrotor_flies_to_a_waypoint_at_its_altitude():
     from app.modes.waypoints import WaypointMode
-    from tracking.omnicam import ViewBank
 
     with open_vehicle("sim://quadrotor") as v:
         v.arm()
         v.takeoff(2.0)
         while v.sim.state.phase != "flying":
             v.sim.step()
-        mode = WaypointMode(v.camera.model, ViewBank(v.camera.model), air=True)
+        mode = WaypointMode(v.camera.model, air=True)
         mode.add_world([4.0, 3.0])
         heights = []
         for _ in range(600):
@@ -271,3 +270,40 @@ def test_map_mode_refuses_without_a_scanner_and_stops_when_scans_stop():
     later = replace(tel, stamp_s=tel.stamp_s + 1.5, scan=None)
     out = mode.command(later, 0.5)
     assert out.command.is_zero and "no fresh range scan" in out.status
+
+
+def test_the_refinement_finds_the_clicked_ground_again_and_undoes_the_slip():
+    """Wheels that slip 8 % put the unrefined stop off the click; finding the clicked
+    ground again on the way (tracking/ground_patch.py) takes part of that out (a third
+    here: the last matches, within 3 m, are only as sharp as the far click's patch)."""
+    from app.modes.waypoints import WaypointMode, WaypointParams
+    from drivers.sim.scenario import load_scenario
+
+    sc = load_scenario("street")
+    stops = {}
+    for refine in (False, True):
+        v = SimVehicle(sc, seed=3, slip=0.08)
+        frame = v.camera.read()
+        pose = v.sim.pose()
+        target = pose.position_m[:2] + 6.0 * np.array(
+            [math.cos(pose.yaw_rad - 0.15), math.sin(pose.yaw_rad - 0.15)]
+        )
+        mode = WaypointMode(sc.camera, air=False, params=WaypointParams(refine=refine))
+        tel = v.telemetry()
+        az, el = ground_direction(tel.pose, target, 0.0)
+        wp = mode.add(az, el, tel.pose, frame)
+        assert wp.tracking == refine
+        for _ in range(int(40 * sc.rate_hz)):
+            tel = v.telemetry()
+            mode.observe(frame, tel)
+            out = mode.command(tel, 0.6)
+            v.send(out.command)
+            if out.done:
+                break
+            frame = v.camera.read()
+        assert out.done
+        end = v.sim.pose()
+        stops[refine] = math.hypot(end.x_m - target[0], end.y_m - target[1])
+        v.close()
+    assert stops[False] > 0.15, stops  # the slip shows without the refinement
+    assert stops[True] < 0.8 * stops[False], stops

@@ -34,7 +34,7 @@ from drivers.sim.scenario import load_scenario
 from drivers.sim.vehicle import SimVehicle
 from drivers.sim.world import TerrainFeature
 from tests.bench.nav_worlds import obstacle_world
-from tracking.omnicam import Panorama, ViewBank, direction_to_ray, ray_to_direction
+from tracking.omnicam import Panorama, direction_to_ray, ray_to_direction
 
 SLIP = 0.03
 SPEED_M_S = 0.6
@@ -57,7 +57,7 @@ def _terrain(rng, start) -> tuple[TerrainFeature, ...]:
     return tuple(feats)
 
 
-def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama, bank: ViewBank):
+def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama):
     rng = np.random.default_rng(seed)
     base = load_scenario("street")
     world = base.world
@@ -88,7 +88,7 @@ def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama, bank: V
     az, el = pano.pixel_to_direction(px)
     ray_w = pose.rotation @ direction_to_ray(float(az), float(el))
     truth = pose.position_m[:2] + ray_w[:2] * (pose.z_m / -ray_w[2])
-    mode = WaypointMode(sc.camera, bank, air=False, params=WaypointParams(refine=refine))
+    mode = WaypointMode(sc.camera, air=False, params=WaypointParams(refine=refine))
     maps = MapMode(air=False, params=MapParams(centre_m=tuple(start)))
     tel = v.telemetry()
     maps.observe(tel)
@@ -125,7 +125,7 @@ def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama, bank: V
 
 def run_waypoints(trials: int, terrains=("flat", "rough")) -> None:
     model = load_scenario("street").camera
-    pano, bank = Panorama(model, 1024), ViewBank(model)
+    pano = Panorama(model, 1024)
     print(f"# waypoints: {trials} clicks at 2-15 m per row, slip {SLIP}, speed {SPEED_M_S} m/s")
     print(
         "| terrain | refinement | stop error median / mean / p90 (m) | click estimate mean (m)"
@@ -135,7 +135,7 @@ def run_waypoints(trials: int, terrains=("flat", "rough")) -> None:
     for rough in (t == "rough" for t in terrains):
         for refine in (False, True):
             t0 = time.perf_counter()
-            rows = [waypoint_trial(s, rough, refine, pano, bank) for s in range(trials)]
+            rows = [waypoint_trial(s, rough, refine, pano) for s in range(trials)]
             e = np.array([r["err"] for r in rows])
             far = np.array([r["err"] for r in rows if r["range"] > 8])
             print(
