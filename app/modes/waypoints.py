@@ -174,6 +174,8 @@ class WaypointMode:
         """The clicked ground found about the waypoint's estimate in a new image: its world
         xy (m), or None when it is not fully in view or not found."""
         p = self.params
+        if not pose.z_m - self._level_m > 0:  # landed, or the camera is not above the ground
+            return None
         margin_m = min(max(3.0 * w.sigma_m, p.search_m[0]), p.search_m[1])
         margin = round(margin_m / p.cell_m)
         grid = r.grid.moved(w.xy_m, r.grid.half_cells + margin)

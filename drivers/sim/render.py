@@ -213,9 +213,11 @@ class RayCaster:
         pts = np.concatenate([s.outline_m for s in surfaces])
         cam = (pts - C) @ R_cw.T
         n = len(surfaces)
-        uv = self.camera.project(cam).reshape(n, -1, 2)
-        whole = ~np.isfinite(uv).all(axis=(1, 2))
-        whole |= (np.linalg.norm(cam, axis=1) < 1e-9).reshape(n, -1).any(axis=1)
+        # an outline point at the camera itself has no image (and the camera model refuses
+        # a zero ray): project a stand-in and take that surface's box as the whole image
+        tiny = np.linalg.norm(cam, axis=1) < 1e-9
+        uv = self.camera.project(np.where(tiny[:, None], [1.0, 0.0, 0.0], cam)).reshape(n, -1, 2)
+        whole = ~np.isfinite(uv).all(axis=(1, 2)) | tiny.reshape(n, -1).any(axis=1)
         behind = np.zeros(n, bool)
         if isinstance(self.camera, PinholeCamera):  # partly behind: clip, do not take all
             for i in np.flatnonzero(whole):

@@ -18,7 +18,7 @@ from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import WorldError, load_world, world_from_dict
 from tracking.frames import Pose
-from tracking.omnicam import UnifiedCamera
+from tracking.omnicam import PinholeCamera, UnifiedCamera
 
 
 def test_render_shapes_mask_and_determinism():
@@ -33,6 +33,16 @@ def test_render_shapes_mask_and_determinism():
     noisy = rc.render(Pose(0, 0, 0.6), 0.0, ImagingEffects(noise_std=3.0))
     d = noisy.astype(float)[rc.mask] - img.astype(float)[rc.mask]
     assert 2.0 < d.std() < 4.0
+
+
+def test_a_camera_standing_on_a_surface_corner_still_renders():
+    """An outline point at the camera itself has no image: the frame is still drawn."""
+    world = load_world("street.json")
+    corner = world.surfaces[0].corners()[0]
+    for camera in (UnifiedCamera(), PinholeCamera(500.0, 500.0, 319.5, 239.5, 640, 480)):
+        img = RayCaster(world, camera).render(Pose(*corner), 0.0, ImagingEffects(noise_std=0))
+        assert img.shape == (camera.height, camera.width)
+        assert img.std() > 5
 
 
 def test_gain_scales_the_image():
