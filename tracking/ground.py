@@ -39,6 +39,12 @@ class GroundPoint:
     cov_m2: np.ndarray = field(repr=False)
 
 
+def along_range_m_per_rad(height_m: float, depression_rad: float) -> float:
+    """How far (m) a ground point moves along its range per radian of depression of the
+    ray to it: range = height / tan(depression), so height / sin(depression)^2."""
+    return height_m / math.sin(depression_rad) ** 2
+
+
 def ground_z_under(pose: Pose, camera_height_m: float) -> float:
     """World height (m) of the ground under a ground vehicle whose camera sits
     camera_height_m above its wheels' plane (the vehicle frame's z axis)."""
@@ -81,7 +87,7 @@ def ground_point(
         )
     # error propagation: along the range r = h / tan(d) moves by h / sin(d)^2 per radian of
     # depression; across it by the slant distance per radian of bearing
-    along = height / math.sin(depression) ** 2 * angle_sigma_rad
+    along = along_range_m_per_rad(height, depression) * angle_sigma_rad
     across = max(t * angle_sigma_rad, 1e-4)
     u = horizontal / rng if rng > 1e-9 else np.array([1.0, 0.0])
     basis = np.array([u, [-u[1], u[0]]]).T

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from tracking.frames import Pose
+from tracking.ground import along_range_m_per_rad
 from tracking.omnicam import Camera
 
 
@@ -29,24 +30,27 @@ class GroundGrid:
     half_cells: int
     cell_m: float
 
+    @property
+    def across(self) -> np.ndarray:
+        """Unit (2,) world: the columns' direction, `along` turned +90 degrees."""
+        return np.array([-self.along[1], self.along[0]])
+
     def moved(self, centre_xy_m: np.ndarray, half_cells: int) -> GroundGrid:
         return GroundGrid(np.asarray(centre_xy_m, float), self.along, half_cells, self.cell_m)
 
     def points_xy_m(self) -> np.ndarray:
         """(n, n, 2) world xy of the grid's points; row r, column c."""
         k = (np.arange(2 * self.half_cells + 1) - self.half_cells) * self.cell_m
-        across = np.array([-self.along[1], self.along[0]])
         return (
             self.centre_xy_m
             + k[:, None, None] * self.along[None, None, :]
-            + k[None, :, None] * across[None, None, :]
+            + k[None, :, None] * self.across[None, None, :]
         )
 
     def to_world(self, offset_cells: np.ndarray) -> np.ndarray:
         """World xy (m) of a (row, column) offset from the centre, in cells."""
-        across = np.array([-self.along[1], self.along[0]])
         return self.centre_xy_m + self.cell_m * (
-            offset_cells[0] * self.along + offset_cells[1] * across
+            offset_cells[0] * self.along + offset_cells[1] * self.across
         )
 
 
@@ -67,12 +71,10 @@ def sample_ground(
 
 
 def footprint_along_m(pose: Pose, xy_m: np.ndarray, ground_z_m: float, pixel_rad: float) -> float:
-    """Length (m) of ground one pixel of angle pixel_rad covers along the range at xy_m:
-    height / sin(depression)^2 per radian."""
+    """Length (m) of ground one pixel of angle pixel_rad covers along the range at xy_m."""
     height = pose.z_m - ground_z_m
     rng = float(np.hypot(*(np.asarray(xy_m) - pose.position_m[:2])))
-    depression = math.atan2(height, max(rng, 1e-6))
-    return height / math.sin(depression) ** 2 * pixel_rad
+    return along_range_m_per_rad(height, math.atan2(height, max(rng, 1e-6))) * pixel_rad
 
 
 def blur_along(patch: np.ndarray, sigma_cells: float) -> np.ndarray:

@@ -177,10 +177,6 @@ class ArmScene:
     seed: int = 0
     albedo: tuple[float, ...] = (0.55, 0.75, 0.85, 0.65)  # per link
     light: np.ndarray = field(default_factory=lambda: np.array([0.5, -0.8, 0.9]))  # to the lamp
-    # the arm drawn on a grid this many times finer and averaged down (a pixel's value is
-    # the share of it each face covers, as a camera's pixel integrates); 1: each pixel
-    # takes the face its centre lies in
-    supersample: int = 1
     background: np.ndarray | None = field(default=None, repr=False)
 
 
@@ -274,13 +270,7 @@ def render_arm(
     cam = scene.camera
     if scene.background is None:
         scene.background = _background(scene)
-    ss = max(1, int(scene.supersample))
-    h, w = scene.background.shape
-    if ss == 1:
-        img = scene.background.copy()
-    else:  # the arm alone on the fine grid, with its coverage
-        img = np.zeros((h * ss, w * ss), np.float32)
-        cover = np.zeros_like(img)
+    img = scene.background.copy()
     zbuf = np.full(img.shape, np.inf, np.float32)
     T = cam.T_cam_base @ link_transforms(model, joints_rad)
     light = scene.light / np.linalg.norm(scene.light)
@@ -296,7 +286,7 @@ def render_arm(
             P = V[list(loop)]
             if n @ P.mean(axis=0) >= 0 or np.any(P[:, 2] <= 0.01):
                 continue  # facing away (or crossing the camera plane)
-            px = _pixel_centres_inside(cam.project(P) * ss + (ss - 1) / 2)  # fine grid
+            px = _pixel_centres_inside(cam.project(P))
             if px is None:
                 continue
             x0, y0 = np.floor(px.min(axis=0)).astype(int)
@@ -310,18 +300,12 @@ def render_arm(
             if len(yy) == 0:
                 continue
             u, v = xx + x0, yy + y0
-            uc, vc = (u - (ss - 1) / 2) / ss, (v - (ss - 1) / 2) / ss  # camera pixels
-            ndotr = n[0] * (uc - cx) / fx + n[1] * (vc - cy) / fy + n[2]
+            ndotr = n[0] * (u - cx) / fx + n[1] * (v - cy) / fy + n[2]
             z = (n @ P[0]) / ndotr
             closer = z < zbuf[v, u]
             shade = albedo * (0.3 + 0.7 * max(0.0, float(n @ light_cam)))  # toward the light
             img[v[closer], u[closer]] = shade
             zbuf[v[closer], u[closer]] = z[closer]
-            if ss > 1:
-                cover[v[closer], u[closer]] = 1.0
-    if ss > 1:
-        share = cv2.resize(cover, (w, h), interpolation=cv2.INTER_AREA)
-        img = scene.background * (1 - share) + cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     if scene.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px)
     if scene.noise_std > 0:
