@@ -4,10 +4,9 @@
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 ARGS ?=
 
-.PHONY: run test bench bench-drivers bench-console eval pose arm waypoints map monitor soak lint chromium install install-test
+.PHONY: run test bench bench-drivers bench-console eval pose arm waypoints map monitor soak lint system-deps install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,21 +22,20 @@ install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
 # Debian's chromium for the browser tests, opencv-doc for the real chessboard photographs,
-# node + npm for node-mavlink (an independent MAVLink decoder the driver is checked against)
-chromium:
-	@{ command -v chromium >/dev/null 2>&1 && command -v npm >/dev/null 2>&1 && \
-	   [ -f /usr/share/doc/opencv-doc/examples/data/left01.jpg ]; } || \
-	  { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium opencv-doc nodejs npm; }
+# node + npm for node-mavlink: each checked on its own, only what is missing installed
+# (tests/system_deps.sh; its decisions are tested in tests/test_setup.py)
+system-deps:
+	@sh tests/system_deps.sh
 
 NODE_MAVLINK := tests/drivers/node_mavlink
-$(NODE_MAVLINK)/node_modules/.installed: $(NODE_MAVLINK)/package-lock.json | chromium
+$(NODE_MAVLINK)/node_modules/.installed: $(NODE_MAVLINK)/package-lock.json | system-deps
 	cd $(NODE_MAVLINK) && npm ci --no-audit --no-fund --loglevel=error
 	touch $@
 
 run: $(VENV)/.installed
 	$(VENV)/bin/omniteleop $(ARGS)
 
-test: $(VENV)/.installed-test chromium $(NODE_MAVLINK)/node_modules/.installed
+test: $(VENV)/.installed-test system-deps $(NODE_MAVLINK)/node_modules/.installed
 	$(PY) -m pytest -q
 
 bench: $(VENV)/.installed-test
@@ -48,7 +46,7 @@ bench: $(VENV)/.installed-test
 bench-drivers: $(VENV)/.installed-test
 	$(PY) -m tests.bench.bench_drivers
 
-bench-console: $(VENV)/.installed-test chromium
+bench-console: $(VENV)/.installed-test system-deps
 	$(PY) -m tests.bench.bench_console
 
 # OpenCV's contrib trackers (CSRT, KCF) live in their own venv: never beside
