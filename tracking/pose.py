@@ -9,6 +9,7 @@ A pose maps object points into the camera: X_cam = R X_obj + t.
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass, field
 
@@ -32,6 +33,13 @@ class PoseResult:
     reprojection_rms_px: float
     method: str
     alternative: PoseResult | None = field(default=None, repr=False)  # coplanar: the other pose
+    branch: str = ""  # coplanar: the start whose fixed point this is
+    ambiguity: float = 0.0  # coplanar: this RMS / the alternative's (1: indistinguishable)
+
+    @property
+    def ambiguous(self) -> bool:
+        """The other pose of a planar target fits nearly as well: do not trust the choice."""
+        return self.ambiguity >= AMBIGUOUS_RATIO
 
 
 def _inputs(object_points, image_points, focal_px) -> tuple[np.ndarray, np.ndarray, float]:
@@ -59,9 +67,14 @@ class _ObjectModel:
     rank: int
     thinness: float  # smallest / largest singular value: 0 for a planar object
     B: np.ndarray  # (3, N-1) pseudo-inverse of A (full rank)
-    B_plane: np.ndarray  # (3, N-1) rank-2 pseudo-inverse (the coplanar solver)
     normal: np.ndarray  # (3,) the thinnest direction: the plane's normal
     max_spread: float  # max |M_i - M_0|
+    # the coplanar solver's reference is the centroid, a point of no image: its image is
+    # solved for with the pose, so that no one noisy point is taken as exact
+    centroid: np.ndarray  # (3,)
+    A_centred: np.ndarray  # (N, 3) spread about the centroid
+    B_centred: np.ndarray  # (3, N) rank-2 pseudo-inverse of A_centred
+    in_plane: np.ndarray  # (2, 3) the plane's two axes (the largest spreads)
 
 
 _MODELS: dict[bytes, _ObjectModel] = {}
@@ -75,18 +88,25 @@ def _object_model(M: np.ndarray) -> _ObjectModel:
         U, s, vt = np.linalg.svd(A, full_matrices=False)
         if s[0] <= 0:
             rank, thin = 0, 0.0
-            B = B_plane = np.zeros((3, len(A)))
+            B = np.zeros((3, len(A)))
         else:
             keep = s > 1e-6 * s[0]
             rank = int(keep.sum())
             thin = float(s[2] / s[0]) if len(s) == 3 else 0.0
             B = (vt[keep].T / s[keep]) @ U[:, keep].T
-            B_plane = (vt[:2].T / s[:2]) @ U[:, :2].T if len(s) >= 2 else B
         normal = vt[-1] if len(vt) == 3 else np.cross(vt[0], vt[1])
         spread = float(np.sqrt((A * A).sum(axis=1)).max()) if len(A) else 0.0
-        for a in (A, B, B_plane, normal):
+        centroid = M.mean(axis=0)
+        Ac = M - centroid
+        Uc, sc, vc = np.linalg.svd(Ac, full_matrices=False)
+        if rank >= 2:
+            Bc = (vc[:2].T / sc[:2]) @ Uc[:, :2].T
+        else:
+            Bc = np.zeros((3, len(M)))
+        in_plane = vc[:2]
+        for a in (A, B, normal, centroid, Ac, Bc, in_plane):
             a.flags.writeable = False  # shared between calls
-        model = _ObjectModel(A, rank, thin, B, B_plane, normal, spread)
+        model = _ObjectModel(A, rank, thin, B, normal, spread, centroid, Ac, Bc, in_plane)
         if len(_MODELS) > 64:  # a handful of targets in practice; never grow unbounded
             _MODELS.clear()
         _MODELS[key] = model
@@ -225,70 +245,217 @@ def _checked_result(R, t, iterations, M, m, f, method) -> PoseResult:
     return PoseResult(R, t, iterations, err, method)
 
 
+AMBIGUOUS_RATIO = 0.8  # best / other RMS above this: the planar ambiguity is not settled
+
+
+class _CoplanarImage:
+    """The per-image sums of coplanar POSIT with the centroid as reference, made once per
+    image: with corrections eps = A w (w = k / Zc), I0 = B (x (1 + eps)) = i0 + Gx w,
+    J0 = j0 + Gy w, and the centroid's image (x (1 + eps)).mean() = c0 + Gc w. A step is
+    then a few dozen scalar operations, on Python floats (numpy's per-call cost would
+    be most of it at this size)."""
+
+    def __init__(self, model: _ObjectModel, m: np.ndarray, f: float) -> None:
+        B, A = model.B_centred, model.A_centred
+        x, y = m[:, 0], m[:, 1]
+        xA, yA = x[:, None] * A, y[:, None] * A
+        self.i0, self.j0 = (B @ x).tolist(), (B @ y).tolist()
+        self.Gx, self.Gy = (B @ xA).tolist(), (B @ yA).tolist()
+        self.c0 = m.mean(axis=0)
+        self.Gc = np.stack([xA.mean(axis=0), yA.mean(axis=0)])
+        self.u = model.normal.tolist()
+        self.f = f
+
+    def step(self, w, near):
+        """One POS step at w (3 floats): (the next w, I, J, |I|, |J|) of the candidate
+        nearest `near` (a unit direction of k, or for the first step a sign), or None.
+
+        I = I0 + lam u, J = J0 + mu u with |I| = |J| and I . J = 0:
+        (lam + i mu)^2 = |J0|^2 - |I0|^2 - 2 i I0 . J0, two signs: the planar ambiguity."""
+        w0, w1, w2 = w
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self.Gx
+        (d0, d1, d2), (e0, e1, e2), (g0, g1, g2) = self.Gy
+        i = (
+            self.i0[0] + a0 * w0 + a1 * w1 + a2 * w2,
+            self.i0[1] + b0 * w0 + b1 * w1 + b2 * w2,
+            self.i0[2] + c0 * w0 + c1 * w1 + c2 * w2,
+        )
+        j = (
+            self.j0[0] + d0 * w0 + d1 * w1 + d2 * w2,
+            self.j0[1] + e0 * w0 + e1 * w1 + e2 * w2,
+            self.j0[2] + g0 * w0 + g1 * w1 + g2 * w2,
+        )
+        ii = i[0] * i[0] + i[1] * i[1] + i[2] * i[2]
+        jj = j[0] * j[0] + j[1] * j[1] + j[2] * j[2]
+        ij = i[0] * j[0] + i[1] * j[1] + i[2] * j[2]
+        q = cmath.sqrt(complex(jj - ii, -2.0 * ij))
+        u0, u1, u2 = self.u
+        best = None
+        for sign in (1.0, -1.0):
+            lam, mu = sign * q.real, sign * q.imag
+            I = (i[0] + lam * u0, i[1] + lam * u1, i[2] + lam * u2)
+            J = (j[0] + mu * u0, j[1] + mu * u1, j[2] + mu * u2)
+            s1 = math.sqrt(I[0] * I[0] + I[1] * I[1] + I[2] * I[2])
+            s2 = math.sqrt(J[0] * J[0] + J[1] * J[1] + J[2] * J[2])
+            k0 = I[1] * J[2] - I[2] * J[1]
+            k1 = I[2] * J[0] - I[0] * J[2]
+            k2 = I[0] * J[1] - I[1] * J[0]
+            nk = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+            if s1 < 1e-12 or s2 < 1e-12 or nk < 1e-12:
+                continue
+            if isinstance(near, float):
+                score = sign * near
+            else:
+                score = (k0 * near[0] + k1 * near[1] + k2 * near[2]) / nk
+            if best is None or score > best[0]:
+                z = (s1 + s2) / (2.0 * self.f) / nk  # w = k / Zc with k unit, 1/Zc = |I| / f
+                best = (score, (k0 * z, k1 * z, k2 * z), I, J, s1, s2)
+        return None if best is None else best[1:]
+
+
+def _homography_seed(M: np.ndarray, m: np.ndarray, f: float, model: _ObjectModel):
+    """w = k / Zc of the pose that the plane's homography (DLT) gives, or None: a
+    perspective start beside the scaled-orthographic ones."""
+    e1, e2 = model.in_plane
+    ab = model.A_centred @ model.in_plane.T  # plane coordinates about the centroid
+    H, _ = cv2.findHomography(ab, m / f, 0)  # least squares over all points, normalised
+    if H is None:
+        return None
+    h1, h2, h3 = H[:, 0], H[:, 1], H[:, 2]
+    n1, n2 = math.sqrt(h1 @ h1), math.sqrt(h2 @ h2)
+    Zc = 2.0 * h3[2] / (n1 + n2)  # the centroid's depth, up to the sign of H
+    if not (math.isfinite(Zc) and n1 > 0 and n2 > 0 and Zc != 0):
+        return None
+    if Zc < 0:
+        h1, h2, Zc = -h1, -h2, -Zc
+    rows = _orthonormal_rows((h1 / n1).tolist(), (h2 / n2).tolist())
+    R = np.array(rows).T @ np.stack([e1, e2, np.cross(e1, e2)])  # object -> camera
+    return tuple((R[2] / Zc).tolist())
+
+
+def _solve3(cols, b) -> list[float] | None:
+    """x with [cols] x = b (a 3 x 3 system given by its columns), by Cramer's rule on
+    floats; None when singular."""
+    (a, d, g), (b1, e, h), (c, f, i) = cols
+    det = a * (e * i - f * h) - b1 * (d * i - f * g) + c * (d * h - e * g)
+    if abs(det) < 1e-300 or not math.isfinite(det):
+        return None
+    x, y, z = b
+    return [
+        (x * (e * i - f * h) - b1 * (y * i - f * z) + c * (y * h - e * z)) / det,
+        (a * (y * i - f * z) - x * (d * i - f * g) + c * (d * z - y * g)) / det,
+        (a * (e * z - y * h) - b1 * (d * z - y * g) + x * (d * h - e * g)) / det,
+    ]
+
+
+def _unit(w) -> tuple[float, float, float]:
+    n = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    return (w[0] / n, w[1] / n, w[2] / n)
+
+
+def _fixed_point(img: _CoplanarImage, A, reach, w, near, max_iterations, tolerance_px):
+    """Coplanar POSIT from one start to its fixed point w = h(w), by Newton's method on
+    h(w) - w with the candidate kept by continuity (the plain iteration w <- h(w) can
+    circle a fixed point for a hundred steps, or leave one that repels it). Stops when
+    the last step moves the corrected image points by under tolerance_px. Returns
+    (w, I, J, |I|, |J|, iterations) or None."""
+    first = img.step(w, near)
+    if first is None:
+        return None
+    w = first[0]
+    here = None  # h(w) with the candidate nearest w's direction, when already known
+    it = 1
+    for it in range(2, max_iterations + 1):  # noqa: B007 - the count is returned
+        k = _unit(w)
+        if here is None:
+            here = img.step(w, k)
+            if here is None:
+                return None
+        hw = here[0]
+        G = (hw[0] - w[0], hw[1] - w[1], hw[2] - w[2])
+        # the Jacobian of h(w) - w by differences
+        h = 1e-7 * math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        cols = []
+        for c in range(3):
+            wc = list(w)
+            wc[c] += h
+            probe = img.step(wc, k)
+            if probe is None:
+                return None
+            cols.append([(probe[0][r] - hw[r]) / h - (r == c) for r in range(3)])
+        delta = _solve3(cols, G) or [-g for g in G]
+        g0 = G[0] * G[0] + G[1] * G[1] + G[2] * G[2]
+        new, here = hw, None  # the plain step, when no Newton step lowers the residual
+        lam = 1.0
+        while lam > 1e-3:
+            trial = (w[0] - lam * delta[0], w[1] - lam * delta[1], w[2] - lam * delta[2])
+            probe = img.step(trial, k)
+            if probe is not None:
+                r = [probe[0][c] - trial[c] for c in range(3)]
+                if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < g0:
+                    new, here = trial, probe
+                    break
+            lam *= 0.5
+        # a corrected image point x_i (1 + eps_i) moves by |x_i| |A_i . dw|
+        dw = np.array([new[0] - w[0], new[1] - w[1], new[2] - w[2]])
+        moved = float(np.max(reach * np.abs(A @ dw)))
+        w = new
+        if moved < tolerance_px:
+            break
+    final = img.step(w, _unit(w))
+    return None if final is None else (*final, it)
+
+
 def posit_coplanar(
     object_points, image_points, focal_px, max_iterations: int = 100, tolerance_px: float = 0.1
 ) -> PoseResult:
-    """Coplanar POSIT: both poses a planar target allows; the better one (reprojection
-    error) first, the other as `alternative`."""
+    """Coplanar POSIT (Oberkampf, DeMenthon & Davis): both poses a planar target allows.
+
+    The reference is the points' centroid, whose image is solved for with the pose.
+    Both branches of the first scaled-orthographic step, and a start from the plane's
+    homography, are followed to their fixed points; the poses are then ranked by their
+    reprojection error after convergence: the better one is returned, the other as
+    `alternative`. `branch` names the start that reached it ("sop+", "sop-" or
+    "homography"); `ambiguity` is its RMS over the other's (near 1: the planar
+    ambiguity is not settled, and `ambiguous` says so).
+    """
     M, m, f = _inputs(object_points, image_points, focal_px)
     model = _object_model(M)
     if model.rank < 2:
         raise PoseError("object points are collinear: no pose")
     if model.thinness >= 2.5 * THIN:
         raise PoseError("object points are not coplanar: use posit")
-    A, B, u = model.A, model.B_plane, model.normal
-    results = []
-    for branch in (1.0, -1.0):
-        eps = np.zeros(len(M) - 1)
-        prev = None
-        best = None
-        it = 0
-        for it in range(1, max_iterations + 1):
-            xp = m[1:, 0] * (1 + eps) - m[0, 0]
-            yp = m[1:, 1] * (1 + eps) - m[0, 1]
-            I0, J0 = B @ xp, B @ yp
-            # I = I0 + lam u, J = J0 + mu u with |I| = |J| and I . J = 0:
-            # (lam + i mu)^2 = |J0|^2 - |I0|^2 - 2 i I0 . J0
-            c = complex(J0 @ J0 - I0 @ I0, -2.0 * (I0 @ J0))
-            q = np.sqrt(c)
-            candidates = []
-            for sgn in (branch,) if it == 1 else (1.0, -1.0):
-                lam, mu = sgn * q.real, sgn * q.imag
-                I, J = I0 + lam * u, J0 + mu * u
-                s1, s2 = np.linalg.norm(I), np.linalg.norm(J)
-                if s1 < 1e-12 or s2 < 1e-12:
-                    continue
-                R, t = _finish(I.tolist(), J.tolist(), s1, s2, m[0], f, M[0])
-                err = _reprojection(R, t, M, m, f)[2]
-                if err < math.inf:  # every point in front of the camera
-                    candidates.append((err, R, t))
-            if not candidates:
-                break
-            err, R, t = min(candidates, key=lambda c: c[0])
-            best = (err, R, t, it)
-            eps = A @ R[2] / (R[2] @ M[0] + t[2])  # over the reference point's depth
-            corrected = np.stack([xp, yp], axis=1)
-            if prev is not None and np.max(np.abs(corrected - prev)) < tolerance_px:
-                break
-            prev = corrected
-        if best is not None and np.all(M @ best[1][2] + best[2][2] > 0):
-            results.append(best)
-    if not results:
+    img = _CoplanarImage(model, m, f)
+    reach = np.abs(m).max(axis=1)
+    starts = [("sop+", (0.0, 0.0, 0.0), 1.0), ("sop-", (0.0, 0.0, 0.0), -1.0)]
+    seed = _homography_seed(M, m, f, model)
+    if seed is not None:
+        starts.append(("homography", seed, _unit(seed)))
+    found: list[tuple[float, np.ndarray, np.ndarray, int, str, np.ndarray]] = []
+    for name, w0, near in starts:
+        out = _fixed_point(img, model.A_centred, reach, w0, near, max_iterations, tolerance_px)
+        if out is None:
+            continue
+        w, I, J, s1, s2, it = out
+        centre = img.c0 + img.Gc @ np.array(w)
+        R, t = _finish(I, J, s1, s2, centre, f, model.centroid)
+        Xc, d, err = _reprojection(R, t, M, m, f)
+        if err == math.inf:
+            continue
+        # the same fixed point from another start: its image within the tolerance
+        if not any(np.abs(d - p[5]).max() < tolerance_px for p in found):
+            found.append((err, R, t, it, name, d))
+    if not found:
         raise PoseError("no pose puts the planar target in front of the camera")
-    results.sort(key=lambda r: r[0])
-    poses = [PoseResult(R, t, it, err, "posit_coplanar") for err, R, t, it in results]
-    if len(poses) == 2 and np.linalg.norm(poses[0].R - poses[1].R) < 1e-6:
-        poses = poses[:1]  # both branches found the same pose: no alternative
-    if len(poses) == 2:
-        return PoseResult(
-            poses[0].R,
-            poses[0].t,
-            poses[0].iterations,
-            poses[0].reprojection_rms_px,
-            "posit_coplanar",
-            poses[1],
-        )
-    return poses[0]
+    found.sort(key=lambda p: p[0])
+    err, R, t, it, name, _ = found[0]
+    if len(found) == 1:
+        return PoseResult(R, t, it, err, "posit_coplanar", branch=name)
+    e2, R2, t2, it2, name2, _ = found[1]
+    other = PoseResult(R2, t2, it2, e2, "posit_coplanar", branch=name2)
+    return PoseResult(
+        R, t, it, err, "posit_coplanar", other, branch=name, ambiguity=err / max(e2, 1e-300)
+    )
 
 
 def refine(
@@ -338,7 +505,16 @@ def refine(
             lam *= 10
         if not improved:
             break
-    return PoseResult(R, t, pose.iterations, err, pose.method + "+refine", pose.alternative)
+    return PoseResult(
+        R,
+        t,
+        pose.iterations,
+        err,
+        pose.method + "+refine",
+        pose.alternative,
+        pose.branch,
+        pose.ambiguity,
+    )
 
 
 def solve_pose(object_points, image_points, focal_px, refine_pose: bool = True) -> PoseResult:

@@ -10,7 +10,8 @@
    POSIT, then the chain box -> camera -> vehicle -> world; errors per degree of freedom
    against the simulator's true pose (the motion-capture system's role): Table 1.
 2. A noise sweep (sigma = 0.5, 1, 2 px; 1000 trials each) against cv2.solvePnP.
-3. Time per solve for 5 and 50 points, as a ratio against SQPnP.
+3. Time per solve for 5 and 50 points (POSIT) and 4 and 54 coplanar points (coplanar
+   POSIT), as a ratio against SQPnP.
 """
 
 from __future__ import annotations
@@ -203,16 +204,23 @@ def speed(rng) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     K = np.array([[F_PX, 0, 0], [0, F_PX, 0], [0, 0, 1.0]])
-    for n in (5, 50):
-        P = rng.uniform([-0.3, -0.3, -0.3], [0.3, 0.3, 0.3], (n, 3)) if n > 5 else CORNERS_5
+    top = np.array([[0, 0, 0], [0.5, 0, 0], [0.5, 0.4, 0], [0, 0.4, 0.0]])
+    board = np.array([[x * 0.05, y * 0.05, 0.0] for y in range(6) for x in range(9)])
+    cases = (
+        ("5", CORNERS_5, posit),
+        ("50", rng.uniform([-0.3, -0.3, -0.3], [0.3, 0.3, 0.3], (50, 3)), posit),
+        ("4 planar (coplanar POSIT)", top, posit_coplanar),
+        ("54 planar, a chessboard (coplanar POSIT)", board, posit_coplanar),
+    )
+    for n, P, solver in cases:
         R, t = random_view(rng)
-        p = project(R, t, P) + rng.normal(0, 0.5, (n, 2))
+        p = project(R, t, P) + rng.normal(0, 0.5, (len(P), 2))
 
         # the three solvers timed in turn, round after round, so that whatever else the
         # machine is doing falls on all of them alike and the ratios hold
         fns = (
-            lambda P=P, p=p: posit(P, p, F_PX),
-            lambda P=P, p=p: refine(posit(P, p, F_PX), P, p, F_PX),
+            lambda P=P, p=p, solver=solver: solver(P, p, F_PX),
+            lambda P=P, p=p, solver=solver: refine(solver(P, p, F_PX), P, p, F_PX),
             lambda P=P, p=p: cv2.solvePnP(P, p, K, None, flags=cv2.SOLVEPNP_SQPNP),
         )
         times: list[list[float]] = [[], [], []]
