@@ -8,7 +8,7 @@ import sys
 import threading
 from pathlib import Path
 
-from drivers.errors import OmniteleopError
+from tracking.errors import OmniteleopError
 
 DEFAULT_VEHICLE = "sim://skid-steer"
 
@@ -70,15 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def open_camera(spec: str):
-    from tracking.sequence import SequenceCamera
+    from drivers.cameras.sequence import SequenceCamera
 
     return SequenceCamera(spec, realtime=True)
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.control import ControlGate, is_loopback_only
-    from app.session import Session
-    from app.ui import OperatorUI
+    from app.console.page import OperatorUI
+    from app.session.control import ControlGate, is_loopback_only
+    from app.session.session import Session
     from drivers import open_vehicle
 
     url = args.vehicle
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         )
         ui = OperatorUI(session, host=args.host, port=args.port, watch_token=args.watch_token)
         if args.record:
-            from app.recorder import SessionRecorder
+            from app.recording.recorder import SessionRecorder
 
             if not args.record_rate > 0:
                 raise OmniteleopError("--record-rate must be > 0")
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         if argv[:1] == ["replay"]:
-            from app.replay import main as replay_main
+            from app.recording.replay import main as replay_main
 
             return replay_main(argv[1:])
         return run(build_parser().parse_args(argv))

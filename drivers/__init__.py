@@ -1,10 +1,9 @@
 """Everything that talks to a vehicle or a camera, behind one contract."""
 
 from drivers.base import STOP, Capabilities, Telemetry, Vehicle, VelocityCommand
-from drivers.camera import CameraSource, Frame
+from drivers.cameras.source import CameraSource, Frame
 from drivers.errors import (
     CommandRejectedError,
-    ConfigError,
     UnsupportedCommandError,
     VehicleConnectionError,
     VehicleError,
@@ -12,6 +11,7 @@ from drivers.errors import (
     VehicleTimeoutError,
 )
 from drivers.registry import open_vehicle
+from tracking.errors import ConfigError
 
 __all__ = [
     "STOP",

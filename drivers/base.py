@@ -43,6 +43,11 @@ class VelocityCommand:
 STOP = VelocityCommand()
 
 
+FLIGHT_COMMANDS = ("arm", "disarm", "takeoff", "land", "hold")  # an air vehicle's own
+BASE_COMMANDS = ("send", "stop")  # every vehicle's
+AIR_COMMANDS = BASE_COMMANDS + FLIGHT_COMMANDS
+
+
 @dataclass(frozen=True)
 class Capabilities:
     """What a vehicle is and takes: its kind and its limits."""
@@ -53,7 +58,7 @@ class Capabilities:
     max_lateral_m_s: float = 0.0
     max_vertical_m_s: float = 0.0
     command_timeout_s: float = 0.5
-    commands: tuple[str, ...] = ("send", "stop")
+    commands: tuple[str, ...] = BASE_COMMANDS
 
     def clamp(self, cmd: VelocityCommand) -> VelocityCommand:
         def c(v: float, m: float) -> float:

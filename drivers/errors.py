@@ -1,12 +1,20 @@
-"""The project's error tree; each also subclasses the builtin a caller would expect."""
+"""The drivers' errors: a camera or a vehicle. They belong to the project's one error
+tree, drawn in tracking/errors.py (its root and ConfigError are re-exported here, for
+the drivers' users); each also subclasses the builtin a caller would expect."""
 
+from tracking.errors import ConfigError, OmniteleopError
 
-class OmniteleopError(Exception):
-    """Base of every error omniteleop raises on purpose."""
-
-
-class ConfigError(OmniteleopError, ValueError):
-    """A configuration, scenario, world or sequence file or argument is wrong."""
+__all__ = [
+    "OmniteleopError",
+    "ConfigError",
+    "CameraError",
+    "VehicleError",
+    "VehicleNotAvailableError",
+    "VehicleConnectionError",
+    "VehicleTimeoutError",
+    "CommandRejectedError",
+    "UnsupportedCommandError",
+]
 
 
 class CameraError(OmniteleopError, OSError):

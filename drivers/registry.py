@@ -11,14 +11,15 @@ from importlib.metadata import entry_points
 from urllib.parse import parse_qsl, urlsplit
 
 from drivers.base import Vehicle
-from drivers.errors import ConfigError, VehicleNotAvailableError
+from drivers.errors import VehicleNotAvailableError
+from tracking.errors import ConfigError
 
 ENTRY_POINT_GROUP = "omniteleop.vehicles"
 
 # scheme -> "module:function"; the function takes (netloc_and_path, **options)
 BUILTIN_SCHEMES = {
     "sim": "drivers.sim.vehicle:open_sim",
-    "can": "drivers.can_skid_steer:open_can",
+    "can": "drivers.can:open_can",
     "mavlink": "drivers.mavlink:open_mavlink",
 }
 

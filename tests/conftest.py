@@ -20,8 +20,8 @@ def poster_designation(sim: Simulation, name: str) -> np.ndarray:
 
 def driving_session(poster: str = "poster-astronaut", steps: int = 20):
     """A loopback vehicle and session already servoing to a poster."""
-    from app.intents import Designate
-    from app.session import Session
+    from app.session.intents import Designate
+    from app.session.session import Session
     from drivers import open_vehicle
 
     vehicle = open_vehicle("sim://skid-steer")

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.errors import ConfigError
-from tracking.omnicam import ViewBank, ViewLUT, direction_to_ray
-from tracking.scores import Scores, score
-from tracking.sequence import RESULT_COLUMNS, Sequence, load_sequence
+from tracking.errors import ConfigError
+from tracking.evaluation.scores import Scores, score
+from tracking.evaluation.sequence import RESULT_COLUMNS, Sequence, load_sequence
+from tracking.frames import direction_to_ray
 from tracking.template import LOST, TRACKING, TemplateTracker, TrackerParams
+from tracking.views import ViewBank, ViewLUT
 
 
 def run_tracker(seq: Sequence, params: TrackerParams | None = None, progress: bool = False):

@@ -18,7 +18,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
-from tracking.omnicam import wrap_angle_rad
+from tracking.frames import wrap_angle_rad
 
 
 class ConstantVelocityFilter:

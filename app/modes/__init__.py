@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from drivers.base import VelocityCommand
-from tracking.omnicam import VirtualView
+from tracking.views import VirtualView
 
 MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)  # tracker views look no steeper than this
 

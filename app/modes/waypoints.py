@@ -26,23 +26,23 @@ import numpy as np
 from app.modes import ModeOutput
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
 from drivers.base import STOP, Telemetry
-from drivers.camera import Frame
+from drivers.cameras.source import Frame
+from tracking.cameras import Camera
+from tracking.errors import GroundPointError
 from tracking.frames import Pose
-from tracking.ground import (
-    GroundPointError,
-    ground_direction,
-    ground_point,
-    ground_z_under,
-    refine_ground_point,
-)
-from tracking.ground_patch import (
+from tracking.ground.patch import (
     GroundGrid,
     blur_along,
     find_patch,
     footprint_along_m,
     sample_ground,
 )
-from tracking.omnicam import Camera
+from tracking.ground.point import (
+    ground_direction,
+    ground_point,
+    ground_z_under,
+    refine_ground_point,
+)
 
 LEVEL_TAU_S = 1.0  # smoothing of the ground level: a washboard's wave passes in under that
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from tracking.arm_install import Board
-from tracking.arm_model import (
+from tracking.arm.install import Board
+from tracking.arm.model import (
     ArmModel,
     FixedCamera,
     camera_from_chessboard,

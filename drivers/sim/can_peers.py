@@ -25,7 +25,7 @@ from collections import Counter
 import can
 
 from drivers.base import STOP, VelocityCommand
-from drivers.can_skid_steer import load_dbc
+from drivers.can.skid_steer import load_dbc
 from drivers.odometry import wheel_speeds
 from drivers.sim.kinematics import SkidSteerParams, SkidSteerState, step_skid_steer
 

@@ -27,7 +27,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from drivers.base import STOP, VelocityCommand  # noqa: E402
-from drivers.mavlink_codec import (  # noqa: E402
+from drivers.mavlink.codec import (  # noqa: E402
     ARDUPILOT_MODE_IDS,
     ARDUPILOT_MODES,
     mavlink,

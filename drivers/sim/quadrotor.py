@@ -13,12 +13,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from drivers.base import Capabilities, VelocityCommand
+from drivers.base import AIR_COMMANDS, Capabilities, VelocityCommand
 from drivers.sim.kinematics import approach
 from tracking.frames import Pose
 
 GRAVITY_M_S2 = 9.81
-FLIGHT_COMMANDS = ("send", "stop", "arm", "disarm", "takeoff", "land", "hold")
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class QuadrotorParams:
             max_lateral_m_s=self.max_horizontal_m_s,
             max_vertical_m_s=self.max_vertical_m_s,
             command_timeout_s=command_timeout_s,
-            commands=FLIGHT_COMMANDS,
+            commands=AIR_COMMANDS,
         )
 
 

@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.errors import ConfigError
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import Surface, WorldError
+from tracking.errors import ConfigError
+from tracking.evaluation.sequence import InitSpec, SequenceWriter
 from tracking.frames import Pose
-from tracking.omnicam import VirtualView
-from tracking.sequence import InitSpec, SequenceWriter
+from tracking.views import VirtualView
 
 
 def init_for_target(

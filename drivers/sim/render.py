@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 
 from drivers.sim.world import Surface, World
+from tracking.cameras import Camera, PinholeCamera, UnifiedCamera, pixel_ray_grid
 from tracking.frames import Pose
-from tracking.omnicam import Camera, PinholeCamera, UnifiedCamera, pixel_ray_grid
 
 
 @dataclass(frozen=True)

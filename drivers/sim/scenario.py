@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import VelocityCommand
-from drivers.sim.world import STATIC_DIR, World, WorldError, load_world, world_from_dict
+from drivers.resources import STATIC_DIR
+from drivers.sim.world import World, WorldError, load_world, world_from_dict
+from tracking.cameras import Camera, UnifiedCamera, camera_from_dict
 from tracking.frames import Pose
-from tracking.omnicam import Camera, UnifiedCamera, camera_from_dict
 
 SCENARIO_DIR = STATIC_DIR / "scenarios"
 

@@ -17,8 +17,7 @@ from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
 from drivers.sim.range_sensor import PlanarScanner
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import Scenario
-from tracking.frames import Pose
-from tracking.omnicam import ray_to_direction
+from tracking.frames import Pose, ray_to_direction
 
 
 class Simulation:

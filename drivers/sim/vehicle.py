@@ -7,15 +7,16 @@ import time
 from dataclasses import replace
 
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
-from drivers.camera import CameraSource, Frame
-from drivers.errors import CommandRejectedError, ConfigError, VehicleNotAvailableError
+from drivers.cameras.source import CameraSource, Frame
+from drivers.errors import CommandRejectedError, VehicleNotAvailableError
 from drivers.sim import quadrotor as quad
 from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
 from drivers.sim.quadrotor import QuadrotorBody, QuadrotorParams
 from drivers.sim.scenario import Scenario, load_scenario
 from drivers.sim.simulation import Simulation
+from tracking.cameras import PinholeCamera
+from tracking.errors import ConfigError
 from tracking.frames import Pose
-from tracking.omnicam import PinholeCamera
 
 SIM_BODIES = ("skid-steer", "quadrotor")
 FORWARD_PINHOLE = PinholeCamera(500.0, 500.0, 319.5, 239.5, 640, 480)

@@ -16,9 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drivers.errors import ConfigError
+from drivers.resources import STATIC_DIR
+from tracking.errors import ConfigError
 
-STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 TEXTURE_DIR = STATIC_DIR / "textures"
 
 

@@ -6,12 +6,12 @@ import math
 import can
 import numpy as np
 
-from app.arm_monitor import EnvelopeMonitor, StopAll, VehicleStop
+from app.monitor.envelope import EnvelopeMonitor, StopAll, VehicleStop
 from drivers import VelocityCommand, open_vehicle
 from drivers.sim.can_peers import AgilexBasePeer
 from tests.drivers.helpers import drive_for, wait_for
-from tracking.arm_model import load_arm_model
-from tracking.arm_tracker import ArmEstimate
+from tracking.arm.model import load_arm_model
+from tracking.arm.tracker import ArmEstimate
 
 
 class Recorder:

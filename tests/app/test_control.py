@@ -2,7 +2,7 @@
 
 import pytest
 
-from app.control import ControlGate, is_loopback_only
+from app.session.control import ControlGate, is_loopback_only
 
 
 class Clock:

@@ -3,9 +3,9 @@ operator reads is what the loop did."""
 
 import re
 
-from app.intents import Designate
-from app.session import Session
-from app.ui import OperatorUI
+from app.console.page import OperatorUI
+from app.session.intents import Designate
+from app.session.session import Session
 from drivers import open_vehicle
 from tests.conftest import poster_designation
 

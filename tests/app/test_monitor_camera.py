@@ -19,18 +19,19 @@ import cv2
 import numpy as np
 import pytest
 
-from app.arm_monitor import Envelope
-from app.arm_watch import CameraWatch
-from app.monitor import main as monitor_main
-from app.monitor_ui import MonitorRoom
+from app.monitor.cli import main as monitor_main
+from app.monitor.envelope import Envelope
+from app.monitor.room import MonitorRoom
+from app.monitor.watch import CameraWatch
 from drivers import VelocityCommand, open_vehicle
-from drivers.errors import CameraError, ConfigError
+from drivers.cameras.video import VideoCamera
+from drivers.errors import CameraError
 from drivers.sim.arm import BOARD_INNER, BOARD_ORIGIN_M, BOARD_SQUARE_M, arm_rig, render_arm
 from drivers.sim.can_peers import AgilexBasePeer
-from drivers.video import VideoCamera
 from tests.drivers.helpers import drive_for, wait_for
-from tracking.arm_install import InstallationError, Undistorter, load_installation
-from tracking.arm_model import load_arm_model
+from tracking.arm.install import Undistorter, load_installation
+from tracking.arm.model import load_arm_model
+from tracking.errors import ConfigError, InstallationError
 
 FPS = 15.0
 DISTORTION = [-0.18, 0.05, 0.0008, -0.0005, 0.0]  # a wide-ish lens: ~6 px at the corners

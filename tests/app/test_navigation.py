@@ -6,16 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from app.intents import AddWaypoint, MapClick, PaintArea, SetMode
 from app.modes.map_nav import MapMode, MapParams
 from app.nav.grid import BLOCKED, GridSpec, OccupancyGrid, cost_map, scan_in_world
 from app.nav.planner import DStarLite, astar
-from app.session import Session
+from app.session.intents import AddWaypoint, MapClick, PaintArea, SetMode
+from app.session.session import Session
 from drivers import open_vehicle
 from drivers.sim.vehicle import SimVehicle
 from tests.bench.nav_worlds import obstacle_world
+from tracking.errors import GroundPointError
 from tracking.frames import Pose
-from tracking.ground import GroundPointError, ground_direction, ground_point
+from tracking.ground.point import ground_direction, ground_point
 
 
 def test_back_projection_is_exact_on_flat_ground_for_any_attitude():

@@ -15,11 +15,11 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
-from app.intents import Designate, SetSpeedLimit
-from app.recorder import SessionRecorder
-from app.session import Session
+from app.recording.recorder import SessionRecorder
+from app.session.intents import Designate, SetSpeedLimit
+from app.session.session import Session
 from drivers import open_vehicle
-from tracking.omnicam import Panorama
+from tracking.views import Panorama
 
 
 def record(path, before, after, speed_limit=None, panorama_width=None, **options):
@@ -111,7 +111,7 @@ def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
 
 
 def test_a_replay_re_tracks_the_recorded_decisions(tmp_path):
-    from app.replay import retrack
+    from app.recording.replay import retrack
 
     path = tmp_path / "replayable.mcap"
     session, _ = record(path, 5, 45, queue_max=10_000)

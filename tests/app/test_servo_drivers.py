@@ -10,9 +10,9 @@ import socket
 
 import can
 
-from app.intents import Designate
 from app.modes.servo import ServoParams
-from app.session import Session
+from app.session.intents import Designate
+from app.session.session import Session
 from drivers import open_vehicle
 from drivers.sim.can_peers import AgilexBasePeer, SimulationPlant
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer, SimulationQuadrotor

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 
-from app.intents import Designate, EStop
 from app.modes.servo import ServoParams
-from app.session import Session
+from app.session.intents import Designate, EStop
+from app.session.session import Session
 from drivers import open_vehicle
 from tests.conftest import driving_session, poster_designation
 

@@ -5,11 +5,12 @@ import threading
 import numpy as np
 import pytest
 
-from app.intents import Designate, Inbox, SetSpeedLimit
-from app.session import Session
+from app.session.intents import Designate, Inbox, SetSpeedLimit
+from app.session.session import Session
 from drivers import VelocityCommand, open_vehicle
-from drivers.errors import ConfigError, VehicleError
+from drivers.errors import VehicleError
 from tests.conftest import driving_session
+from tracking.errors import ConfigError
 
 POSTER = "poster-astronaut"
 
@@ -115,9 +116,9 @@ def test_target_gone_for_good_stops_the_vehicle_within_2_s():
 
 
 def test_a_drive_ends_when_the_controlling_page_is_not_heard():
-    from app.control import ControlGate
-    from app.intents import Designate
-    from app.session import Session
+    from app.session.control import ControlGate
+    from app.session.intents import Designate
+    from app.session.session import Session
     from drivers import open_vehicle
     from tests.conftest import poster_designation
 

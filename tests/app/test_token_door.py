@@ -9,7 +9,7 @@ import viser
 import websockets.exceptions
 import websockets.sync.client
 
-from app.token_door import COOKIE, TokenDoor, parse_head
+from app.web.token_door import COOKIE, TokenDoor, parse_head
 
 TOKEN = "s3cret-token-xyz"
 

@@ -6,9 +6,7 @@ import math
 import numpy as np
 import viser
 
-from app.modes.waypoints import Waypoint
-from app.session import NavView
-from app.world_scene import (
+from app.console.world_scene import (
     SCENE_FROM_WORLD,
     WORLD_UP_SCENE,
     WorldScene,
@@ -16,8 +14,10 @@ from app.world_scene import (
     ground_hit,
     world_to_scene,
 )
+from app.modes.waypoints import Waypoint
+from app.session.session import NavView
 from tracking.frames import Pose
-from tracking.omnicam import VirtualView
+from tracking.views import VirtualView
 
 
 def test_the_world_is_turned_upright_in_the_board_scene():

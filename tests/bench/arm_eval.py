@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from app.arm_monitor import Envelope, EnvelopeMonitor
+from app.monitor.envelope import Envelope, EnvelopeMonitor
 from drivers.sim.arm import arm_rig
-from tracking.arm_model import end_effector_m, load_arm_model
-from tracking.arm_tracker import ArmTracker
+from tracking.arm.model import end_effector_m, load_arm_model
+from tracking.arm.tracker import ArmTracker
 
 FPS = 30.0
 

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from app.intents import Designate
-from app.session import Session
+from app.session.intents import Designate
+from app.session.session import Session
 from drivers import open_vehicle
 from tests.conftest import poster_designation
 
@@ -126,8 +126,8 @@ def _console_with_pages(n_pages: int, throttle_first: float = 1.0, viewport=(140
     CPU slowed `throttle_first` times through the DevTools protocol when > 1."""
     from playwright.sync_api import sync_playwright
 
-    from app.control import ControlGate
-    from app.ui import OperatorUI
+    from app.console.page import OperatorUI
+    from app.session.control import ControlGate
     from tests.browser.conftest import ARGS, CHROMIUM
 
     v = open_vehicle("sim://skid-steer?realtime=1")
@@ -188,9 +188,9 @@ def click_to_first_command(clicks: int = 10) -> list[float]:
     """From a page's click on the ground (waypoints mode) to the first moving command at
     the driver, s. The loop runs at the camera's 15 Hz: up to 67 ms of it is the wait for
     the next cycle."""
-    from app.intents import Cancel, SetMode
+    from app.session.intents import Cancel, SetMode
     from tests.browser.gestures import scene_box, screen_of
-    from tracking.ground import ground_direction
+    from tracking.ground.point import ground_direction
 
     v, session, ui, pages, close = _console_with_pages(1)
     page = pages[0]

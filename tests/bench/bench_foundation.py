@@ -15,15 +15,16 @@ import time
 import cv2
 import numpy as np
 
-from app.intents import Designate
 from app.modes.servo import ServoParams
-from app.session import Session
+from app.session.intents import Designate
+from app.session.session import Session
 from drivers import open_vehicle
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
 from tests.conftest import poster_designation
+from tracking.cameras import UnifiedCamera
 from tracking.frames import Pose
-from tracking.omnicam import Panorama, UnifiedCamera, ViewLUT, VirtualView
+from tracking.views import Panorama, ViewLUT, VirtualView
 
 
 def timed(fn, n):

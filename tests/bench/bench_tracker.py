@@ -19,9 +19,9 @@ import cv2
 import numpy as np
 
 from drivers.sim.record import record
-from tracking.omnicam import ViewBank, ViewLUT
-from tracking.sequence import load_sequence
+from tracking.evaluation.sequence import load_sequence
 from tracking.template import WIDE_SEARCH, TemplateTracker, TrackerGroup, TrackerParams
+from tracking.views import ViewBank, ViewLUT
 
 REPEATS = 5
 ROOT = Path(__file__).resolve().parents[2]

@@ -34,7 +34,8 @@ from drivers.sim.scenario import load_scenario
 from drivers.sim.vehicle import SimVehicle
 from drivers.sim.world import TerrainFeature
 from tests.bench.nav_worlds import obstacle_world
-from tracking.omnicam import Panorama, direction_to_ray, ray_to_direction
+from tracking.frames import direction_to_ray, ray_to_direction
+from tracking.views import Panorama
 
 SLIP = 0.03
 SPEED_M_S = 0.6

@@ -18,8 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tracking.omnicam import Panorama, ray_to_direction
-from tracking.sequence import RESULT_COLUMNS, load_sequence
+from tracking.evaluation.sequence import RESULT_COLUMNS, load_sequence
+from tracking.frames import ray_to_direction
+from tracking.views import Panorama
 
 PEERS = {"CSRT": "TrackerCSRT", "KCF": "TrackerKCF", "MIL": "TrackerMIL"}
 

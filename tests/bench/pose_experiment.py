@@ -27,12 +27,12 @@ import numpy as np
 
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
-from tracking.box_corners import CornersNotFound, detect_corners
-from tracking.box_target import PINHOLE_FROM_CV, load_box_target, refine_clicks
+from tracking.cameras import PinholeCamera
+from tracking.errors import CornersNotFound, PoseError
 from tracking.frames import Pose, rotation_from_rpy
-from tracking.omnicam import PinholeCamera
-from tracking.pose import (
-    PoseError,
+from tracking.pose.box_corners import detect_corners
+from tracking.pose.box_target import PINHOLE_FROM_CV, load_box_target, refine_clicks
+from tracking.pose.posit import (
     homogeneous,
     posit,
     posit_coplanar,

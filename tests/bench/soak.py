@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from app.intents import Cancel, Designate, Resume
-from app.recorder import SessionRecorder
-from app.session import Session
-from app.ui import OperatorUI
+from app.console.page import OperatorUI
+from app.recording.recorder import SessionRecorder
+from app.session.intents import Cancel, Designate, Resume
+from app.session.session import Session
 from drivers import open_vehicle
 
 MAX_GROWTH_MB = 30.0  # after the warm-up

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from drivers.sim.record import record
 from tracking.evaluate import run_tracker, score_rows
-from tracking.sequence import load_sequence
+from tracking.evaluation.sequence import load_sequence
 from tracking.template import TrackerParams
 
 ROOT = Path(__file__).resolve().parents[2]

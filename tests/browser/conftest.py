@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from app.control import ControlGate
-from app.session import Session
-from app.ui import OperatorUI
+from app.console.page import OperatorUI
+from app.session.control import ControlGate
+from app.session.session import Session
 from drivers import open_vehicle
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from app.control import ControlGate
+from app.session.control import ControlGate
 from tests.browser.conftest import running_console
 from tests.browser.gestures import close_notifications, designate_poster, drag_poster, wait_for
 

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from app.monitor_ui import MonitorRoom
+from app.monitor.room import MonitorRoom
 from tests.browser.gestures import wait_for
-from tracking.arm_model import load_arm_model
+from tracking.arm.model import load_arm_model
 
 pytestmark = pytest.mark.browser
 

@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from app.pose_ui import PoseRoom
+from app.pose.room import PoseRoom
 from drivers import open_vehicle
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer
 from tests.browser.gestures import close_notifications, scene_box, screen_of, wait_for
 from tests.drivers.helpers import free_port
-from tracking.box_target import load_box_target, vehicle_from_cv_camera
 from tracking.frames import Pose
+from tracking.pose.box_target import load_box_target, vehicle_from_cv_camera
 
 pytestmark = pytest.mark.browser
 
@@ -107,7 +107,7 @@ def test_detected_corners_reach_a_mavlink_autopilot():
 
 
 def _still(sim):
-    from app.pose_ui import Still
+    from app.pose.room import Still
 
     f = sim.camera.read()
     return Still(f.image, sim.telemetry().pose, f.stamp_s)

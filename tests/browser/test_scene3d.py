@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from app.intents import SetMode
-from app.world_scene import chase_camera, world_to_scene
+from app.console.world_scene import chase_camera, world_to_scene
+from app.session.intents import SetMode
 from tests.browser.gestures import (
     close_notifications,
     drag_between,

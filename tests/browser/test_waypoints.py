@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tests.browser.gestures import close_notifications, scene_box, screen_of, wait_for
-from tracking.ground import ground_direction, ground_point
+from tracking.ground.point import ground_direction, ground_point
 
 pytestmark = pytest.mark.browser
 

@@ -19,8 +19,8 @@ from drivers import (
     VelocityCommand,
     open_vehicle,
 )
-from drivers.agilex import AgilexProfile
-from drivers.odrive import ODriveProfile
+from drivers.can.agilex import AgilexProfile
+from drivers.can.odrive import ODriveProfile
 from drivers.sim.can_peers import AgilexBasePeer, ODrivePairPeer
 from tests.drivers.helpers import PeerProcess, drive_for, wait_for
 

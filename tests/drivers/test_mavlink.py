@@ -22,7 +22,7 @@ from drivers import (
     VelocityCommand,
     open_vehicle,
 )
-from drivers.mavlink_codec import mavlink
+from drivers.mavlink.codec import mavlink
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer
 from tests.drivers.helpers import ROOT, PeerProcess, drive_for, free_port, wait_for
 from tracking.frames import Pose

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from drivers import VehicleNotAvailableError, VelocityCommand, open_vehicle
-from drivers.errors import ConfigError
 from drivers.sim.kinematics import (
     SkidSteerParams,
     SkidSteerState,
@@ -17,8 +16,9 @@ from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import WorldError, load_world, world_from_dict
+from tracking.cameras import PinholeCamera, UnifiedCamera
+from tracking.errors import ConfigError
 from tracking.frames import Pose
-from tracking.omnicam import PinholeCamera, UnifiedCamera
 
 
 def test_render_shapes_mask_and_determinism():

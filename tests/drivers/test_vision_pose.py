@@ -14,9 +14,9 @@ from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
 from tests.bench.pose_experiment import CORNERS_5, F_PX, R_PIN_CV, TARGET, H, W
 from tests.drivers.helpers import free_port, wait_for
-from tracking.box_target import refine_clicks, vehicle_from_cv_camera, vehicle_pose
+from tracking.cameras import PinholeCamera
 from tracking.frames import Pose
-from tracking.omnicam import PinholeCamera
+from tracking.pose.box_target import refine_clicks, vehicle_from_cv_camera, vehicle_pose
 
 
 def test_posit_pose_goes_out_as_vision_position_estimate():

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from app.arm_monitor import Envelope, EnvelopeMonitor
+from app.monitor.envelope import Envelope, EnvelopeMonitor
 from drivers.sim.arm import (
     BOARD_INNER,
     ArmScene,
@@ -18,11 +18,10 @@ from drivers.sim.arm import (
     random_trajectory,
     render_arm,
 )
-from tracking.arm_fit import fit_joints
-from tracking.arm_model import (
+from tracking.arm.fit import fit_joints
+from tracking.arm.lines import LineExtractor, midpoint_form
+from tracking.arm.model import (
     ARM_DIR,
-    ArmModelError,
-    CalibrationError,
     camera_from_chessboard,
     edge_points_m,
     end_effector_m,
@@ -31,7 +30,7 @@ from tracking.arm_model import (
     project_model_points,
     visible_lines,
 )
-from tracking.arm_tracker import (
+from tracking.arm.tracker import (
     GATE_SQ,
     ArmEstimate,
     ArmTracker,
@@ -39,8 +38,8 @@ from tracking.arm_tracker import (
     mahalanobis_sq,
     match_lines,
 )
+from tracking.errors import ArmModelError, CalibrationError
 from tracking.kalman import JointFilter
-from tracking.line_segments import LineExtractor, midpoint_form
 
 MODEL = load_arm_model()
 CAMERA = default_camera()

@@ -7,16 +7,16 @@ import pytest
 
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
-from tracking.box_corners import (
-    CornersNotFound,
+from tracking.cameras import PinholeCamera
+from tracking.errors import CornersNotFound
+from tracking.frames import Pose
+from tracking.pose.box_corners import (
     ViewPrior,
     box_corners,
     detect_corners,
     label_corners,
     silhouette_aspects,
 )
-from tracking.frames import Pose
-from tracking.omnicam import PinholeCamera
 
 F, W, H = 500.0, 640, 480
 C = ((W - 1) / 2, (H - 1) / 2)
@@ -101,7 +101,7 @@ def test_a_front_face_seen_head_on_is_labelled_as_the_front_face():
     on (the top face hidden): the front face's corners. Unrefined, coplanar POSIT fitted
     them worse (6 px rms) than non-coplanar POSIT fitted a wrong labelling with a back
     corner (2.8 px), which won; compared refined, the right one wins."""
-    from tracking.box_target import load_box_target
+    from tracking.pose.box_target import load_box_target
 
     target = load_box_target("posit_box")
     corners = np.array([[373.04, 340.0], [200.78, 340.01], [201.75, 442.8], [373.78, 446.01]])

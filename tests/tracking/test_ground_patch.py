@@ -7,7 +7,7 @@ import numpy as np
 
 from drivers import open_vehicle
 from drivers.base import VelocityCommand
-from tracking.ground_patch import GroundGrid, blur_along, find_patch, sample_ground
+from tracking.ground.patch import GroundGrid, blur_along, find_patch, sample_ground
 
 
 def test_a_shifted_texture_is_found_to_a_tenth_of_a_cell():

@@ -11,21 +11,22 @@ from hypothesis import strategies as st
 
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
-from tracking.frames import Pose, rpy_from_rotation
-from tracking.omnicam import (
+from tracking.cameras import PinholeCamera, UnifiedCamera, camera_from_dict
+from tracking.frames import (
+    Pose,
+    direction_to_ray,
+    ray_to_direction,
+    rpy_from_rotation,
+    wrap_angle,
+    wrap_angle_rad,
+)
+from tracking.views import (
     Panorama,
-    PinholeCamera,
-    UnifiedCamera,
     ViewBank,
     ViewLUT,
     VirtualView,
     apply_homography,
-    camera_from_dict,
-    direction_to_ray,
-    ray_to_direction,
     view_transfer_homography,
-    wrap_angle,
-    wrap_angle_rad,
 )
 
 # the spec's own copy beside the project when it is there, else the copy the tests ship

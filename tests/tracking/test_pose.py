@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
+from tracking.errors import PoseError
 from tracking.frames import rotation_from_rpy
-from tracking.pose import (
-    PoseError,
+from tracking.pose.posit import (
     homogeneous,
     posit,
     posit_coplanar,

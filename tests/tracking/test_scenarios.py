@@ -8,7 +8,7 @@ import pytest
 
 from drivers.sim.record import record
 from tracking.evaluate import run_tracker, score_rows
-from tracking.sequence import load_sequence
+from tracking.evaluation.sequence import load_sequence
 
 CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
     "smooth_approach": (4.0, 0.9),

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from drivers.sim.record import record
+from tracking.errors import SequenceError
 from tracking.evaluate import main as evaluate_main
 from tracking.evaluate import run_tracker, score_rows
-from tracking.omnicam import direction_to_ray
-from tracking.sequence import SequenceError, load_sequence
+from tracking.evaluation.sequence import load_sequence
+from tracking.frames import direction_to_ray
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +133,7 @@ def test_other_cameras_and_views_work_unchanged(tmp_path):
     d = record(scen, tmp_path / "seq", progress=False)
     seq = load_sequence(d)
     # re-designate in a different view: the same target's corners, projected into it
-    from tracking.omnicam import VirtualView
+    from tracking.views import VirtualView
 
     az, el = np.radians(seq.truth.centre_deg[0])
     view = VirtualView(float(az) + 0.05, float(el), 240, 180, 250.0)

@@ -8,17 +8,12 @@ import numpy as np
 import pytest
 
 from drivers.sim.world import TEXTURE_DIR
-from tracking.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.cameras import PinholeCamera
 from tracking.kalman import DirectionFilter
-from tracking.omnicam import PinholeCamera, ViewLUT, VirtualView
-from tracking.template import (
-    RECOVERING,
-    TRACKING,
-    WIDE_SEARCH,
-    TemplateTracker,
-    TrackerParams,
-    affine_shape,
-)
+from tracking.template import RECOVERING, TRACKING, WIDE_SEARCH, TemplateTracker, TrackerParams
+from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.template.warp import affine_shape
+from tracking.views import ViewLUT, VirtualView
 
 W, H = 300, 200
 
@@ -161,7 +156,7 @@ def test_kalman_wraps_the_azimuth_seam():
 def test_tracking_is_reproducible(tmp_path):
     from drivers.sim.record import record
     from tracking.evaluate import run_tracker
-    from tracking.sequence import load_sequence
+    from tracking.evaluation.sequence import load_sequence
 
     seq = load_sequence(record("lighting", tmp_path / "s", duration_s=1.5, progress=False))
     a, b = run_tracker(seq), run_tracker(seq)
@@ -191,7 +186,7 @@ def _scenario(tmp_path, start_yaw_deg, yaw_rate_deg_s, duration_s, target="poste
 def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
     from drivers.sim.record import record
     from tracking.evaluate import run_tracker, score_rows
-    from tracking.sequence import load_sequence
+    from tracking.evaluation.sequence import load_sequence
 
     # the poster starts at azimuth +150 deg and the vehicle turns right: it passes 180
     seq = load_sequence(
@@ -206,8 +201,8 @@ def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
 
 
 def test_wide_search_finds_the_target_after_a_jump(tmp_path):
-    from app.intents import Designate
-    from app.session import Session
+    from app.session.intents import Designate
+    from app.session.session import Session
     from drivers import open_vehicle
     from tests.conftest import poster_designation
 

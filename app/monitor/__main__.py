@@ -1,0 +1,5 @@
+import sys
+
+from app.monitor.cli import main
+
+sys.exit(main())

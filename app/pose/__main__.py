@@ -1,0 +1,5 @@
+import sys
+
+from app.pose.cli import main
+
+sys.exit(main())

@@ -1,0 +1,101 @@
+"""Drift correction of the designated box (Matthews, Ishikawa & Baker's template-update
+correction): the first template, aligned over the whole grown box by a homography of
+its own coordinates.
+
+Each re-cut carries the designated box on one estimate, and their small errors of scale
+add up at the corners of a box that has grown far beyond the template; a large box seen
+obliquely is also no parallelogram, which the affine warp of the (central) template
+cannot show at its corners. The homography P of the first template's coordinates,
+normalised by s0 (its larger half side), follows both. Inverse compositional: the
+steepest-descent images and the Hessian are made once, from the first template.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracking.template.warp import mean_square, normalised_error, sample_homography
+
+DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
+
+
+@dataclass(frozen=True, eq=False)
+class FirstTemplate:
+    """The first template (normalised), its steepest-descent images (8, n) and inverse
+    Hessian for a homography of its coordinates normalised by s0."""
+
+    T: np.ndarray
+    sd_T: np.ndarray
+    H_inv: np.ndarray
+    s0: float
+
+    @classmethod
+    def of(cls, T: np.ndarray, gx: np.ndarray, gy: np.ndarray, xs, ys, s0: float):
+        """From the normalised template T, its gradients and sample coordinates."""
+        x, y = xs / s0, ys / s0
+        sd = s0 * np.stack(
+            [
+                gx * x,
+                gx * y,
+                gx,
+                gy * x,
+                gy * y,
+                gy,
+                -(gx * x + gy * y) * x,
+                -(gx * x + gy * y) * y,
+            ],
+            axis=-1,
+        ).reshape(-1, 8)
+        Hm = sd.T @ sd
+        return cls(T, np.ascontiguousarray(sd.T), np.linalg.pinv(Hm), s0)
+
+    def to_view(self, aff: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The homography from centred first-template samples to view pixels: the
+        tracked affine warp (3 x 3) after P in the normalised coordinates."""
+        s0 = self.s0
+        return aff @ np.diag([s0, s0, 1.0]) @ P @ np.diag([1.0 / s0, 1.0 / s0, 1.0])
+
+    def align(
+        self,
+        roi: np.ndarray,
+        origin: np.ndarray,
+        aff: np.ndarray,
+        P: np.ndarray,
+        n: tuple[int, int],
+        iterations: int,
+        max_residual: float,
+    ) -> np.ndarray | None:
+        """P refined so that the first template matches roi (view pixels from `origin`,
+        already low-passed at the template's sampling); None when the template does not
+        match (residual over max_residual) or the patch is flat."""
+        nx, ny = n
+        P = P.copy()
+        for _ in range(iterations):
+            M = self.to_view(aff, P)
+            e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
+            if e is None:
+                return None
+            dp = self.H_inv @ (self.sd_T @ e.reshape(-1))
+            step = np.array(
+                [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1]]
+            )
+            P = P @ np.linalg.inv(step)
+            P /= P[2, 2]
+            if np.abs(dp).max() < 1e-4:
+                break
+        M = self.to_view(aff, P)
+        e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
+        if e is None or mean_square(e) > max_residual:
+            return None
+        return P
+
+
+def modest(before: np.ndarray, after: np.ndarray) -> bool:
+    """A correction moves every corner by under DRIFT_CORRECTION_MAX of the box's
+    diagonal: a larger one is the first template matching something else."""
+    size = float(np.linalg.norm(before[2] - before[0]))
+    return bool(np.all(np.isfinite(after))) and not (
+        np.abs(after - before).max() > DRIFT_CORRECTION_MAX * size
+    )

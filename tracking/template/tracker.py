@@ -1,0 +1,733 @@
+"""The template tracker: normalised-correlation search, then affine inverse-compositional
+SSD refinement, in a virtual perspective view of the omnicam image (the paper's tracker).
+
+All work happens in the view's pixel frame. The template is sampled on a grid of at
+most `template_px` samples a side; the warp W maps template coordinates (centred, in
+samples) to view pixels: W(x) = A x + b. Each cycle:
+1. a constant-velocity Kalman filter on the direction (and the vehicle's yaw rate, when
+   given) predicts where the template is; the warp is moved there;
+2. when the window nears the view's edge the track moves to the bank view nearest the
+   target through the homography between the two views (view transfer);
+3. only the view window around the prediction is remapped from the disc, after
+   blooming suppression of the disc rows that window reads;
+4. correlation search of +-16 px (+-32 px while recovering) bootstraps the translation;
+5. `affine_iterations` inverse-compositional updates (Hessian once per template);
+6. loss detection: the result is rejected when the variance-normalised residual is
+   above 1, rises faster than a set rate, or the correlation is under rho_min;
+7. a rejected frame keeps the prediction; after `recover_for_s` without success the
+   tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
+8. the template is re-cut at its reference size, centred on the designated point, when
+   its size changes by more than SRmax (either way) or its shape drifts too far;
+9. at each re-cut and every DRIFT_EVERY frames, once the box has grown, the first
+   template is aligned over the whole designated box by a homography of its own
+   coordinates (P), which takes out the drift in shape that the re-cuts carry and
+   follows a box seen obliquely (Matthews, Ishikawa & Baker's template-update
+   correction). The designated box is then W(A D S P S^-1 x): the tracked affine warp,
+   the re-cuts' D, and P in the first template's coordinates normalised by S.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from tracking.cameras import Camera, UnifiedCamera
+from tracking.errors import TrackingError
+from tracking.frames import ray_to_direction
+from tracking.kalman import DirectionFilter
+from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.template.drift import FirstTemplate, modest
+from tracking.template.warp import (
+    affine_shape,
+    box_size,
+    centred_corners,
+    clearance,
+    compose_inverse,
+    cosine,
+    lowpass,
+    mean_square,
+    normalised_error,
+    peak,
+    sample_affine,
+)
+from tracking.template.wide_search import WideSearch
+from tracking.views import (
+    ViewBank,
+    ViewLUT,
+    VirtualView,
+    apply_homography,
+    view_transfer_homography,
+)
+
+TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
+DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    template_px: int = 40  # largest template side, in samples
+    search_radius_px: int = 16  # correlation search, +- view pixels
+    recovery_radius_px: int = 32  # while recovering (doubled after the first miss)
+    affine_iterations: int = 10
+    max_residual: float = 1.0  # variance-normalised SSD per sample
+    max_residual_rise_per_s: float = 8.0  # faster rises are a loss
+    min_correlation: float = 0.8  # rho_min of the correlation search
+    edge_margin_px: float = 8.0  # transfer views when the window comes this close to the edge
+    recover_for_s: float = 2.0  # recovering this long: wide search
+    wide_search_for_s: float = 4.0  # then lost
+    wide_sector_deg: float = 20.0
+    max_growth: float = 0.3  # SRmax: relative size change (either way) that re-cuts
+    max_total_growth: float = 50.0  # SAmax: against the first template
+    max_rotation_deg: float = 12.0  # shape drift that re-cuts
+    max_skew: float = 0.15
+    max_aspect_change: float = 0.3
+    suppress_blooming: bool = True
+    predict: bool = True
+    correct_drift: bool = True  # align the first template over the grown box now and then
+    aligner: str = "ic"  # "ic": inverse compositional (ours); "ecc": cv2.findTransformECC
+
+
+@dataclass(frozen=True, eq=False)
+class TrackState:
+    """What the tracker believes after one frame. Angles in radians, vehicle frame."""
+
+    status: str
+    stamp_s: float
+    azimuth_rad: float
+    elevation_rad: float
+    corners_rad: np.ndarray = field(repr=False)  # (4, 2) az, el: TL, TR, BR, BL
+    corners_view_px: np.ndarray = field(repr=False)  # (4, 2) designated box in `view`
+    search_box_view_px: tuple[float, float, float, float]  # x0, y0, x1, y1
+    view: VirtualView
+    residual: float
+    correlation: float
+    template_size_px: tuple[float, float]  # width, height of the designated box, view px
+    subtended_rad: float  # the larger angle across the designated box
+    time_s: float  # this cycle's tracker time
+    phase_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  # view, search, affine
+
+    @property
+    def tracking(self) -> bool:
+        return self.status == TRACKING
+
+
+@dataclass(frozen=True)
+class SizeEvent:
+    stamp_s: float
+    width_px: float
+    height_px: float
+    event: str  # "start", "grew", "shrank", "shape", "sample"
+
+
+class TemplateTracker:
+    """Tracks one template designated in a virtual view of the camera image."""
+
+    def __init__(
+        self, camera: Camera, params: TrackerParams | None = None, bank: ViewBank | None = None
+    ) -> None:
+        self.camera = camera
+        self.params = params or TrackerParams()
+        self.bank = bank
+        self.lut: ViewLUT | None = None
+        self.state: TrackState | None = None
+        self.transfers = 0
+        self.recuts = 0
+        self.size_history: list[SizeEvent] = []
+
+    # ----------------------------------------------------------------- start
+    def start(self, image: np.ndarray, lut: ViewLUT, box_xywh, stamp_s: float = 0.0) -> TrackState:
+        """Cut the template from box [x, y, w, h] (view pixels) of `lut`'s view of image."""
+        x, y, w, h = (float(v) for v in box_xywh)
+        view = lut.view
+        if not all(math.isfinite(v) for v in (x, y, w, h)) or w < 4 or h < 4:
+            raise TrackingError(f"template box must be finite and at least 4x4 px, got {box_xywh}")
+        if x < 0 or y < 0 or x + w > view.width - 1 or y + h > view.height - 1:
+            raise TrackingError(
+                f"template box {box_xywh} is not inside the {view.width}x{view.height} view"
+            )
+        p = self.params
+        scale = max(1.0, max(w, h) / (p.template_px - 1))
+        self.n = (int(round(w / scale)) + 1, int(round(h / scale)) + 1)
+        self.half = np.array([w / (2 * scale), h / (2 * scale)])
+        self.lut = lut
+        self.ref_scale = scale
+        self.D = np.eye(2)  # current template coordinates -> the designated template's
+        self.A = np.eye(2) * scale
+        self.b = np.array([x + w / 2, y + h / 2])
+        image = self._debloomed(image, None, self._window_rect(2))
+        roi, origin = self._roi(image, pad=2)
+        self._cut_template(lowpass(roi, scale), origin)
+        xs, ys = self._grid()
+        self._first = FirstTemplate.of(self.T, *self._gxy, xs, ys, float(max(self.half)))
+        self._set_P(np.eye(3))  # projective part of the designated box (drift correction)
+        self.drift_corrections = 0
+        self._since_drift = 0
+        self.first_size = self._designated_size()
+        self.size_history = [SizeEvent(stamp_s, *self.first_size, "start")]
+        self._last_good_s = stamp_s
+        self._last_residual = (0.0, stamp_s)
+        az, el = ray_to_direction(view.pixel_to_ray(self.b))
+        self.kf = DirectionFilter(float(az), float(el), stamp_s)
+        self._wide: WideSearch | None = None
+        self._misses = 0
+        self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
+        self.status = TRACKING
+        self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
+        return self.state
+
+    def _cut_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
+        """Sample the template at the current warp; precompute its steepest descent images."""
+        nx, ny = self.n
+        # template with a one-sample border, for central-difference gradients
+        T = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
+        core = T[1:-1, 1:-1]
+        Tn = (T - core.mean()) / max(core.std(), 1e-6)  # normalised as the core is
+        gx = (Tn[1:-1, 2:] - Tn[1:-1, :-2]) / 2
+        gy = (Tn[2:, 1:-1] - Tn[:-2, 1:-1]) / 2
+        xs, ys = self._grid()
+        sd = np.stack([gx * xs, gy * xs, gx * ys, gy * ys, gx, gy], axis=-1).reshape(-1, 6)
+        Hm = sd.T @ sd
+        if core.std() < 2.0 or np.linalg.cond(Hm) > 1e10:
+            raise TrackingError("template has too little texture to track")
+        self._gxy = (gx, gy)
+        self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
+        self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
+        self.step = np.linalg.inv(Hm) @ sd.T  # (6, n): the parameter step per unit error
+        # the step of a normalised error ((w - mean) / std - T) is
+        # (step @ w - mean * step_sum) / std - step_T: no error image per iteration
+        self._step_sum = self.step.sum(axis=1)
+        self._step_T = self.step @ self.T.reshape(-1)
+        self.cut_size = self._axis_scales()
+
+    def _grid(self) -> tuple[np.ndarray, np.ndarray]:
+        nx, ny = self.n
+        xs = np.arange(nx) - (nx - 1) / 2.0
+        ys = np.arange(ny) - (ny - 1) / 2.0
+        return np.meshgrid(xs, ys)
+
+    # ------------------------------------------------------------- per frame
+    def update(
+        self,
+        image: np.ndarray,
+        stamp_s: float,
+        yaw_rate_rad_s: float | None = None,
+        bands: list[Band] | None = None,
+    ) -> TrackState:
+        """Track into a new camera image; returns (and keeps) the new state.
+
+        yaw_rate_rad_s: the vehicle's yaw rate, when known (feeds the prediction).
+        bands: bloomed columns already found in this image (several trackers share them).
+        """
+        if self.lut is None:
+            raise RuntimeError("start() the tracker before update()")
+        if self.status == LOST:
+            self.state = self._state(LOST, stamp_s, math.inf, 0.0, 0.0, self._window_box())
+            return self.state
+        t0 = time.perf_counter()
+        p = self.params
+        if p.predict:
+            az, el = self.kf.predict(stamp_s, yaw_rate_rad_s)
+            pred = self.lut.view.direction_to_pixel_fast(az, el)
+            if pred is not None:
+                self.b = np.array(pred)
+        if self.status == WIDE_SEARCH:
+            return self._wide_search(image, stamp_s, bands, t0)
+        self._maybe_transfer()
+        A0, b0 = self.A.copy(), self.b.copy()
+        scale = self._scale()
+        if self.status == TRACKING:
+            radius = p.search_radius_px
+        else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
+            self._misses += 1
+            radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
+        R = self._search_samples(scale, radius)
+        rect = self._window_rect(R + 2)
+        image = self._debloomed(image, bands, rect)
+        raw, origin = self._roi_rect(image, rect)
+        roi = lowpass(raw, scale)
+        t1 = time.perf_counter()
+        nx, ny = self.n
+        window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
+        score = cv2.matchTemplate(window, self.T_u8, cv2.TM_CCOEFF_NORMED)
+        _, rho, _, loc = cv2.minMaxLoc(score)
+        dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
+        self.b = self.b + self.A @ np.array([dx, dy])
+        t2 = time.perf_counter()
+        residual = self._refine(roi, origin)
+        t3 = time.perf_counter()
+        r_prev, s_prev = self._last_residual
+        rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3) > p.max_residual_rise_per_s
+        ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
+        if ok:
+            self._misses = 0
+            self._a_hist.append((stamp_s, self.A.copy()))
+            self._last_good_s = stamp_s
+            self._last_residual = (residual, stamp_s)
+            status = TRACKING
+            az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+            if self.status == TRACKING:
+                self.kf.update(float(az), float(el))
+            else:  # re-acquired: the jump since the last fix is no rate, start the filter again
+                self.kf = DirectionFilter(float(az), float(el), stamp_s)
+            if not self._maybe_recut(raw, origin, stamp_s, image):
+                self._since_drift += 1
+                if self._since_drift >= DRIFT_EVERY:
+                    self._since_drift = 0
+                    self._correct_drift(image)
+        else:
+            self.A, self.b = A0, b0
+            self.kf.miss()
+            status = RECOVERING
+            if stamp_s - self._last_good_s > p.recover_for_s:
+                status = WIDE_SEARCH
+                self._wide = None
+        self.status = status
+        self.state = self._state(
+            status,
+            stamp_s,
+            residual,
+            float(rho),
+            time.perf_counter() - t0,
+            self._window_box(),
+            (t1 - t0, t2 - t1, t3 - t2),
+        )
+        return self.state
+
+    def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
+        if self.params.aligner == "ecc":
+            return self._refine_ecc(roi, origin)
+        nx, ny = self.n
+        for _ in range(self.params.affine_iterations):
+            w = self._sample(roi, origin, nx, ny)
+            mean, std = cv2.meanStdDev(w)
+            sd = float(std[0, 0])
+            if sd < 1e-6:
+                return math.inf
+            dp = (self.step @ w.reshape(-1) - float(mean[0, 0]) * self._step_sum) / sd
+            dp -= self._step_T
+            self.A, self.b = compose_inverse(self.A, self.b, dp)
+            if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
+                break
+        e = self._error(roi, origin, nx, ny)
+        return math.inf if e is None else mean_square(e)
+
+    def _refine_ecc(self, roi: np.ndarray, origin: np.ndarray) -> float:
+        """The peer aligner: OpenCV's ECC (affine), same iterations, same residual."""
+        nx, ny = self.n
+        pad = 4
+        window = self._sample(roi, origin, nx + 2 * pad, ny + 2 * pad)
+        warp = np.array([[1.0, 0.0, pad], [0.0, 1.0, pad]], np.float32)  # template -> window
+        crit = (
+            cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+            self.params.affine_iterations,
+            1e-4,
+        )
+        try:
+            _, warp = cv2.findTransformECC(
+                self.T_u8, window, warp, cv2.MOTION_AFFINE, crit, None, 1
+            )
+        except cv2.error:
+            return math.inf
+        # window sample (i, j) -> view: b + A ((i, j) - centre of the window grid)
+        L = warp[:, :2].astype(np.float64)
+        t = warp[:, 2].astype(np.float64) + L @ np.array([(nx - 1) / 2, (ny - 1) / 2])
+        t -= np.array([(nx - 1) / 2 + pad, (ny - 1) / 2 + pad])
+        self.A, self.b = self.A @ L, self.b + self.A @ t
+        e = self._error(roi, origin, nx, ny)
+        return math.inf if e is None else mean_square(e)
+
+    def _error(self, roi, origin, nx, ny) -> np.ndarray | None:
+        """Variance-normalised warped image minus template; None if the patch is flat."""
+        return normalised_error(self._sample(roi, origin, nx, ny), self.T)
+
+    def _sane(self) -> bool:
+        (a, b), (c, d) = self.A.tolist()
+        det = a * d - b * c
+        if not det > 0 or not math.isfinite(det):
+            return False
+        x, y = self.b.tolist()
+        return 0 <= x <= self.lut.view.width - 1 and 0 <= y <= self.lut.view.height - 1
+
+    # ------------------------------------------------------ template updates
+    def _designated_size(self) -> tuple[float, float]:
+        return box_size(self.designated_corners())
+
+    def _maybe_recut(
+        self, roi: np.ndarray, origin: np.ndarray, stamp_s: float, image: np.ndarray
+    ) -> bool:
+        """Re-cut at the reference size, same centre, when size or shape drifted too far."""
+        p = self.params
+        sx, sy = self._axis_scales()
+        rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
+        dw, dh = self._designated_size()  # SAmax: against the first template
+        total = max(dw / self.first_size[0], dh / self.first_size[1])
+        event = None
+        if max(rx, ry) > p.max_growth or total > p.max_total_growth:
+            event = "grew"
+        elif min(rx, ry) < -p.max_growth:
+            event = "shrank"
+        else:
+            rot, ax, ay, skew = affine_shape(self.A)
+            if (
+                abs(rot) > math.radians(p.max_rotation_deg)
+                or abs(skew) > p.max_skew
+                or abs(ax / ay - 1.0) > p.max_aspect_change
+            ):
+                event = "shape"
+        if event is None:
+            return False
+        A_old = self.A
+        self.A = np.eye(2) * self.ref_scale
+        try:
+            self._cut_template(lowpass(roi, self.ref_scale), origin)
+        except TrackingError:
+            self.A = A_old  # keep the old template rather than a blank one
+            self.cut_size = (sx, sy)
+            return False
+        # carry the designated box with the recent trend of the warp, not this frame's
+        # estimate alone: a re-cut fires when the estimate first crosses the threshold,
+        # which favours frames whose noise points up, and the bias would add up cut by cut
+        self.D = np.linalg.inv(self.A) @ self._smoothed(A_old, stamp_s) @ self.D
+        self._a_hist = []
+        self.recuts += 1
+        self._correct_drift(image)
+        self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
+        return True
+
+    def _correct_drift(self, image: np.ndarray) -> None:
+        """Align the first template over the whole designated box, from where the re-cuts
+        carried it, and keep the corrected shape when the first template still matches
+        (the drift correction of Matthews, Ishikawa & Baker's template update): each
+        re-cut carries the box on one estimate, and their small errors of scale add up
+        at the corners of a box that has grown far beyond the template. The correction
+        is a homography of the first template's coordinates (P), so that a box seen
+        obliquely, no longer a parallelogram, is followed too. Only on a grown box (the
+        image then holds the first template's detail) wholly in the view."""
+        p = self.params
+        AD = self.A @ self.D
+        scale = math.sqrt(abs(np.linalg.det(AD)))
+        if not p.correct_drift or scale < self.ref_scale * (1.0 + p.max_growth):
+            return
+        first = self._first
+        aff = np.eye(3)
+        aff[:2, :2], aff[:2, 2] = AD, self.b
+        hx, hy = self.half
+        pad = 1 + 4 / max(hx, hy)  # about 4 samples
+        c = apply_homography(first.to_view(aff, self.P), centred_corners(hx * pad, hy * pad))
+        view = self.lut.view
+        x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
+        x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
+        if x0 < 0 or y0 < 0 or x1 > view.width or y1 > view.height:
+            return
+        rect = (x0, y0, x1, y1)
+        raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
+        P = first.align(
+            lowpass(raw, scale), origin, aff, self.P, self.n, p.affine_iterations, p.max_residual
+        )
+        if P is None:
+            return
+        after = apply_homography(first.to_view(aff, P), centred_corners(hx, hy))
+        if not modest(self.designated_corners(), after):
+            return
+        self._set_P(P)
+        self.drift_corrections += 1
+
+    def _smoothed(self, A_now: np.ndarray, stamp_s: float) -> np.ndarray:
+        """The warp's linear part at stamp_s from a line fitted to the recent frames."""
+        hist = self._a_hist[-12:]
+        if len(hist) < 5:
+            return A_now
+        t = np.array([h[0] for h in hist]) - stamp_s
+        M = np.array([h[1].reshape(-1) for h in hist])
+        coef = np.polyfit(t, M, 1)  # (2, 4): slope, intercept per element
+        return coef[1].reshape(2, 2)
+
+    # --------------------------------------------------------------- windows
+    def _window_corners(self, pad: float) -> np.ndarray:
+        return centred_corners(*(self.half + pad)) @ self.A.T + self.b
+
+    def _window_extent(self, pad: float) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1): the bounds of _window_corners(pad), without making them
+        (the warped window is a parallelogram about b)."""
+        (a, b), (c, d) = self.A.tolist()
+        hx, hy = float(self.half[0]) + pad, float(self.half[1]) + pad
+        ex, ey = abs(a) * hx + abs(b) * hy, abs(c) * hx + abs(d) * hy
+        x, y = self.b.tolist()
+        return x - ex, y - ey, x + ex, y + ey
+
+    def _axis_scales(self) -> tuple[float, float]:
+        """View pixels per template sample along the template's x and y axes."""
+        (a, b), (c, d) = self.A.tolist()
+        return math.hypot(a, c), math.hypot(b, d)
+
+    def _scale(self) -> float:
+        """View pixels per template sample: the square root of the warp's area change."""
+        (a, b), (c, d) = self.A.tolist()
+        return math.sqrt(abs(a * d - b * c))
+
+    def designated_corners(self) -> np.ndarray:
+        """(4, 2) view pixels of the box the operator designated, carried through re-cuts."""
+        return self._box_first @ (self.A @ self.D).T + self.b
+
+    def _set_P(self, P: np.ndarray) -> None:
+        """The projective part of the designated box, and the box's corners through it in
+        first-template samples (made once per correction, not per cycle)."""
+        s0 = self._first.s0
+        self.P = P
+        self._box_first = apply_homography(
+            np.diag([s0, s0, 1.0]) @ P @ np.diag([1 / s0, 1 / s0, 1.0]),
+            centred_corners(*self.half),
+        )
+
+    def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
+        """A search radius set in view pixels, in template samples."""
+        r = self.params.search_radius_px if radius_px is None else radius_px
+        return max(2, math.ceil(r / max(scale, 1e-6)))
+
+    def _window_box(self) -> tuple[float, float, float, float]:
+        return self._window_extent(self._search_samples(self._scale()))
+
+    def _window_rect(self, pad: float) -> tuple[int, int, int, int]:
+        """Integer view rectangle (x0, y0, x1, y1) holding the template + pad samples."""
+        cx0, cy0, cx1, cy1 = self._window_extent(pad + 1)
+        view = self.lut.view
+        x0 = int(max(0, math.floor(cx0)))
+        y0 = int(max(0, math.floor(cy0)))
+        x1 = int(min(view.width, math.ceil(cx1) + 1))
+        y1 = int(min(view.height, math.ceil(cy1) + 1))
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return 0, 0, view.width, view.height
+        return x0, y0, x1, y1
+
+    def _disc_rect(self, rect) -> tuple[int, int, int, int]:
+        """The camera-image rectangle (u0, v0, u1, v1) that a view rectangle reads."""
+        x0, y0, x1, y1 = rect
+        mx = self.lut.map_x[y0:y1, x0:x1]
+        my = self.lut.map_y[y0:y1, x0:x1]
+        lo_x, hi_x, _, _ = cv2.minMaxLoc(mx)
+        if lo_x < -1e3:  # part of the window lies outside the mirror
+            valid = mx > -1e3
+            if not valid.any():
+                return 0, 0, 0, 0
+            lo_x, hi_x = float(mx[valid].min()), float(mx[valid].max())
+            my = my[valid]
+        lo_y, hi_y, _, _ = cv2.minMaxLoc(my)
+        return (int(lo_x) - 1, int(lo_y) - 1, int(hi_x) + 2, int(hi_y) + 2)
+
+    def _debloomed(self, image, bands, rect):
+        """The image with bloomed columns suppressed where the window reads (or itself)."""
+        if not self.params.suppress_blooming or not isinstance(self.camera, UnifiedCamera):
+            return image
+        u0, v0, u1, v1 = self._disc_rect(rect)
+        if bands is None:  # only the columns this window reads matter
+            u0c, u1c = max(0, u0 - 1), min(image.shape[1], u1 + 1)
+            bands = [Band(b.u0 + u0c, b.u1 + u0c) for b in find_bloomed_columns(image[:, u0c:u1c])]
+        bands = [b for b in bands if b.u1 > u0 and b.u0 < u1]
+        if not bands:
+            return image
+        return suppress_blooming(image, self.camera.cx, self.camera.cy, (v0, v1), bands)
+
+    def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+        """The view's pixels around the warped template (+pad samples), as float32."""
+        return self._roi_rect(image, self._window_rect(pad))
+
+    def _roi_rect(self, image: np.ndarray, rect) -> tuple[np.ndarray, np.ndarray]:
+        x0, y0, x1, y1 = rect
+        roi = self.lut.render_roi(image, x0, y0, x1 - x0, y1 - y0)
+        return roi.astype(np.float32), np.array([x0, y0], dtype=np.float64)
+
+    def _sample(self, roi: np.ndarray, origin: np.ndarray, nx: int, ny: int) -> np.ndarray:
+        """roi sampled on an nx x ny grid of template coordinates centred on the warp."""
+        return sample_affine(roi, origin, self.A, self.b, nx, ny)
+
+    # ---------------------------------------------------------- view transfer
+    def _maybe_transfer(self) -> None:
+        view = self.lut.view
+        m = self.params.edge_margin_px
+        x0, y0, x1, y1 = self._window_box()
+        if x0 >= m and y0 >= m and x1 <= view.width - 1 - m and y1 <= view.height - 1 - m:
+            return
+        ray = view.pixel_to_ray(self.b)
+        if self.bank is not None:
+            new = self.bank.nearest(ray)
+        else:
+            az, el = ray_to_direction(ray)
+            new = ViewLUT.build(
+                self.camera, VirtualView(float(az), float(el), view.width, view.height, view.f)
+            )
+        if new.view == view or clearance(self._window_box(), view) >= clearance(
+            self._window_box_in(new.view), new.view
+        ):
+            return  # only move when the new view holds the window better (no ping-pong)
+        self.transfer_to(new)
+
+    def _window_box_in(self, view: VirtualView) -> tuple[float, float, float, float]:
+        H = view_transfer_homography(self.lut.view, view)
+        c = apply_homography(H, self._window_corners(self._search_samples(self._scale())))
+        return (
+            float(c[:, 0].min()),
+            float(c[:, 1].min()),
+            float(c[:, 0].max()),
+            float(c[:, 1].max()),
+        )
+
+    def transfer_to(self, lut: ViewLUT) -> None:
+        """Move the track into another view: W' = H o W, linearised at the template centre."""
+        H = view_transfer_homography(self.lut.view, lut.view)
+        c = self.b
+        h = H @ np.array([c[0], c[1], 1.0])
+        J = (H[:2, :2] * h[2] - np.outer(h[:2], H[2, :2])) / (h[2] * h[2])
+        self.A = J @ self.A
+        self._a_hist = [(t, J @ A) for t, A in self._a_hist]
+        self.b = apply_homography(H, c)
+        self.lut = lut
+        self.transfers += 1
+
+    # ------------------------------------------------------------ wide search
+    def _wide_search(self, image, stamp_s, bands, t0) -> TrackState:
+        """Search every 20 deg sector of azimuth for the template (vehicle stopped)."""
+        p = self.params
+        if self._wide is None:
+            view = self.lut.view
+            s = self._scale()
+            az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
+            self._wide = WideSearch(
+                self.camera,
+                view,
+                az0,
+                el0,
+                s,
+                self.n,
+                self._search_samples(s),
+                p.wide_sector_deg,
+                stamp_s,
+            )
+        w = self._wide
+        if bands is None and p.suppress_blooming:
+            bands = find_bloomed_columns(image)
+        if bands and isinstance(self.camera, UnifiedCamera):
+            image = suppress_blooming(image, self.camera.cx, self.camera.cy, None, bands)
+        rho, sector, loc = w.best(image, self.T_u8)
+        if sector is not None and rho >= p.min_correlation:
+            s, view = sector.scale, sector.view
+            ray = sector.centre_ray(loc, self.n)
+            lut = (
+                self.bank.nearest(ray)
+                if self.bank is not None
+                else ViewLUT.build(
+                    self.camera,
+                    VirtualView(
+                        *map(float, ray_to_direction(ray)), view.width, view.height, view.f
+                    ),
+                )
+            )
+            saved = (self.A, self.b, self.lut)
+            # the template's own sampling (no re-cut here: the designated box D is kept)
+            self.A = np.eye(2) * s
+            self.lut = lut
+            self.b = lut.view.ray_to_pixel(ray)
+            # a correlation peak is not enough: refine and pass the normal acceptance test
+            R = self._search_samples(s)
+            raw, origin = self._roi(
+                self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2
+            )
+            residual = self._refine(lowpass(raw, s), origin)
+            if residual <= p.max_residual and self._sane():
+                self._a_hist = []
+                az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+                self.kf = DirectionFilter(float(az), float(el), stamp_s)
+                self._last_good_s = stamp_s
+                self._last_residual = (residual, stamp_s)
+                self.status = TRACKING
+                self._wide = None
+                status = TRACKING
+            else:
+                self.A, self.b, self.lut = saved
+                status = LOST if stamp_s - w.since_s > p.wide_search_for_s else WIDE_SEARCH
+                self.status = status
+        else:
+            status = LOST if stamp_s - w.since_s > p.wide_search_for_s else WIDE_SEARCH
+            self.status = status
+        self.state = self._state(
+            status, stamp_s, math.inf, float(rho), time.perf_counter() - t0, self._window_box()
+        )
+        return self.state
+
+    # ----------------------------------------------------------------- state
+    def _state(
+        self,
+        status: str,
+        stamp_s: float,
+        residual: float,
+        rho: float,
+        dt: float,
+        box,
+        phases=(0.0, 0.0, 0.0),
+    ) -> TrackState:
+        view = self.lut.view
+        corners = self.designated_corners()
+        # corners, centre, edge midpoints (top, right, bottom, left) as camera-frame rays
+        cam = np.empty((9, 3))
+        cam[:, :2] = _STATE_POINTS @ corners
+        cam[4, :2] = self.b
+        cam[:, 0] -= (view.width - 1) / 2.0
+        cam[:, 1] -= (view.height - 1) / 2.0
+        cam[:, 2] = view.f
+        rays = cam @ view.rotation
+        angles = np.empty((9, 2))  # az, el
+        np.arctan2(rays[:, 1], rays[:, 0], out=angles[:, 0])
+        np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1]), out=angles[:, 1])
+        top, right, bottom, left = rays[5:].tolist()
+        # the larger of the angles across (left-right, top-bottom): the smaller cosine
+        across = math.acos(max(-1.0, min(1.0, cosine(right, left), cosine(top, bottom))))
+        az, el = angles[4].tolist()
+        return TrackState(
+            status,
+            stamp_s,
+            az,
+            el,
+            angles[:4],
+            corners,
+            box,
+            view,
+            residual,
+            rho,
+            box_size(corners),
+            across,
+            dt,
+            tuple(phases),
+        )
+
+
+class TrackerGroup:
+    """Several templates tracked in the same frames, sharing the frame's blooming work."""
+
+    def __init__(self, trackers: list[TemplateTracker]) -> None:
+        self.trackers = trackers
+
+    def update(
+        self, image: np.ndarray, stamp_s: float, yaw_rate_rad_s: float | None = None
+    ) -> list[TrackState]:
+        bands = find_bloomed_columns(image)
+        return [t.update(image, stamp_s, yaw_rate_rad_s, bands) for t in self.trackers]
+
+
+# the rows of _state's points from the four corners: the corners, (the centre, set
+# apart), the edge midpoints top, right, bottom, left
+_STATE_POINTS = np.array(
+    [
+        [1, 0, 0, 0],
+        [0, 1, 0, 0],
+        [0, 0, 1, 0],
+        [0, 0, 0, 1],
+        [0, 0, 0, 0],
+        [0.5, 0.5, 0, 0],
+        [0, 0.5, 0.5, 0],
+        [0, 0, 0.5, 0.5],
+        [0.5, 0, 0, 0.5],
+    ]
+)

@@ -1,0 +1,100 @@
+"""The tracker's wide search: after recovering has failed for a while (the vehicle
+stopped), the template is searched for all around, one small window per 20 deg sector
+of azimuth at the lost target's elevation, by normalised correlation.
+
+The sectors' lookup tables are built once when the search starts, sampled at the
+template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tracking.cameras import Camera
+from tracking.template.warp import lowpass
+from tracking.views import VirtualView, lookup_maps
+
+
+@dataclass(frozen=True, eq=False)
+class Sector:
+    """One window of the sweep: its view, lookup maps into the camera image (w x h
+    samples at `scale` view pixels each, centred on the view)."""
+
+    view: VirtualView
+    map_x: np.ndarray
+    map_y: np.ndarray
+    scale: float
+    size: tuple[int, int]
+
+    def centre_ray(self, loc: tuple[int, int], n: tuple[int, int]) -> np.ndarray:
+        """The ray at the template's centre for a correlation peak at loc (top-left)."""
+        nx, ny = n
+        s, view = self.scale, self.view
+        cx = (loc[0] + (nx - 1) / 2 - (self.size[0] - 1) / 2) * s + (view.width - 1) / 2
+        cy = (loc[1] + (ny - 1) / 2 - (self.size[1] - 1) / 2) * s + (view.height - 1) / 2
+        return view.pixel_to_ray(np.array([cx, cy]))
+
+
+class WideSearch:
+    """The sweep started at `since_s` from a target last seen at (az0, el0), rad."""
+
+    def __init__(
+        self,
+        camera: Camera,
+        view: VirtualView,
+        az0: float,
+        el0: float,
+        scale: float,
+        n: tuple[int, int],
+        search_samples: int,
+        sector_deg: float,
+        since_s: float,
+    ) -> None:
+        self.since_s = since_s
+        self.scale = scale
+        half_sector = math.radians(sector_deg) / 2
+        nx, ny = n
+        w = int(math.ceil(2 * view.f * math.tan(half_sector) / scale)) + nx + 2
+        h = ny + 2 * search_samples + 2
+        self.sectors: list[Sector] = []
+        for i in range(int(round(360 / sector_deg))):
+            v = VirtualView(
+                float(az0 + i * math.radians(sector_deg)),
+                float(np.clip(el0, -1.4, 1.4)),
+                view.width,
+                view.height,
+                view.f,
+            )
+            jj, ii = np.mgrid[0:h, 0:w].astype(np.float64)
+            px = np.stack(
+                [
+                    (ii - (w - 1) / 2) * scale + (v.width - 1) / 2,
+                    (jj - (h - 1) / 2) * scale + (v.height - 1) / 2,
+                ],
+                axis=-1,
+            )
+            mx, my = lookup_maps(camera, v.pixel_to_ray(px))
+            self.sectors.append(Sector(v, mx, my, scale, (w, h)))
+
+    def best(self, image: np.ndarray, template_u8: np.ndarray):
+        """(rho, sector, loc) of the best correlation peak over all sectors of a
+        (debloomed) camera image; sector None when there is none."""
+        search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
+        best = (-1.0, None, None)
+        for sector in self.sectors:
+            win = cv2.remap(
+                search_img,
+                sector.map_x,
+                sector.map_y,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+            ).astype(np.float32)
+            score = cv2.matchTemplate(win, template_u8, cv2.TM_CCOEFF_NORMED)
+            _, rho, _, loc = cv2.minMaxLoc(score)
+            if rho > best[0]:
+                best = (rho, sector, loc)
+        return best
