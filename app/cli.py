@@ -24,7 +24,7 @@ def _speed(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="omniteleop", description=__doc__)
+    p = argparse.ArgumentParser(prog="omniteleop run", description=__doc__)
     p.add_argument(
         "--vehicle",
         default=DEFAULT_VEHICLE,
@@ -76,8 +76,8 @@ def open_camera(spec: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.console.page import OperatorUI
-    from app.session.control import ControlGate, is_loopback_only
+    from app.console.page import OperatorUI, console_gate
+    from app.session.link import LocalLink
     from app.session.session import Session
     from drivers import open_vehicle
 
@@ -91,14 +91,13 @@ def run(args: argparse.Namespace) -> int:
             raise OmniteleopError(f"{args.vehicle} has no camera of its own: pass --camera")
         if not args.deadman > 0:
             raise OmniteleopError("--deadman must be > 0 s")
-        need = args.require_token or args.watch_token or not is_loopback_only(args.host)
+        gate = console_gate(args.host, args.deadman, args.require_token, args.watch_token)
         session = Session(
-            vehicle,
-            camera,
-            speed_limit_m_s=args.speed_limit,
-            control=ControlGate(args.deadman, token=ControlGate.new_token() if need else None),
+            vehicle, camera, speed_limit_m_s=args.speed_limit, control=gate, name=args.vehicle
         )
-        ui = OperatorUI(session, host=args.host, port=args.port, watch_token=args.watch_token)
+        link = LocalLink(session)
+        door = gate.token if args.watch_token else None
+        ui = OperatorUI(link, host=args.host, port=args.port, door_token=door)
         if args.record:
             from app.recording.recorder import SessionRecorder
 
@@ -107,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 session.recorder = SessionRecorder(
                     args.record,
-                    ui.panorama,
+                    link.panorama,
                     image_rate_hz=args.record_rate,
                     raw=args.record_raw,
                     camera_model=camera.model,
@@ -117,11 +116,11 @@ def run(args: argparse.Namespace) -> int:
                 raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
             if hasattr(vehicle, "start_tlog"):  # a MAVLink vehicle: its packets beside it
                 vehicle.start_tlog(Path(args.record).with_suffix(".tlog"))
-        url = f"{ui.url}?token={ui.token}" if ui.door else ui.url
+        url = f"{ui.url}?token={gate.token}" if ui.door else ui.url
         lines = [f"omniteleop: {args.vehicle} — open {url}"]
-        if ui.token is not None:
+        if gate.token is not None:
             needed = "to watch and to take control" if ui.door else "to take control"
-            lines.append(f"omniteleop: session token (needed {needed}): {ui.token}")
+            lines.append(f"omniteleop: session token (needed {needed}): {gate.token}")
         serve_session(session, ui, lines)
         if session.recorder is not None:
             session.recorder.close()
@@ -173,13 +172,25 @@ def serve_room(room, banner: str) -> None:
     room.stop()
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    try:
-        if argv[:1] == ["replay"]:
-            from app.recording.replay import main as replay_main
+# omniteleop SUBCOMMAND ...: the module whose main(argv) serves it; without one, `run`
+SUBCOMMANDS = {
+    "replay": "app.recording.replay",
+    "pose": "app.pose.cli",
+    "monitor": "app.monitor.cli",
+}
 
-            return replay_main(argv[1:])
+
+def main(argv: list[str] | None = None) -> int:
+    """omniteleop [run] | replay | pose | monitor ...: the console on a vehicle (run, the
+    default), a recorded session again, the pose room, the monitor room."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        if argv[:1] and argv[0] in SUBCOMMANDS:
+            import importlib
+
+            return importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:])
+        if argv[:1] == ["run"]:
+            argv = argv[1:]
         return run(build_parser().parse_args(argv))
     except OmniteleopError as exc:
         print(f"omniteleop: error: {exc}", file=sys.stderr)

@@ -3,7 +3,7 @@ OmniteleopError; each also subclasses the builtin a caller would expect to catch
 
 The root and the vision and estimation errors are defined here (the lowest layer: the
 drivers and the app import this module, never the other way); the drivers' errors in
-drivers/errors.py, a replayed file's in app/recording/replay.py.
+drivers/errors.py, the app's two beside what raises them.
 
     OmniteleopError
      +-- ConfigError (ValueError)             a configuration, file or argument is wrong
@@ -20,6 +20,8 @@ drivers/errors.py, a replayed file's in app/recording/replay.py.
      |    +-- CalibrationError                no chessboard, or one that fits badly
      |    +-- CornersNotFound                 no corners of the known box in the image
      |    +-- TrackingError                   a template that cannot be tracked
+     +-- IntentRefused                        a mode will not act on an operator's intent
+     |                                          (app/modes/base.py)
      +-- CameraError (OSError)                a camera could not be opened or went silent
      |                                          (drivers/errors.py)
      +-- VehicleError                         talking to a vehicle went wrong (drivers/errors.py)

@@ -9,7 +9,7 @@ import math
 import cv2
 import numpy as np
 
-from app.session.session import NavView
+from app.session.snapshot import NavView
 
 MAP_PX = 200  # the map image's side; the grid is resampled to it when it differs
 

@@ -16,7 +16,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from app.session.session import NavView
+from app.session.snapshot import NavView
 from tracking.frames import Pose
 from tracking.views import VirtualView
 

@@ -1,27 +1,45 @@
-"""Operator modes: each turns (intent, telemetry, track state) into a VelocityCommand."""
+"""Driving modes: each follows app/modes/base.py's Mode (intents it takes, observe,
+command, clear, a frozen view) and is registered here by name. The session builds one
+of each (app/session/session.py, `build_modes`); the operator switches between them."""
 
-from __future__ import annotations
+from app.modes.base import (
+    Applied,
+    Cycle,
+    IntentContext,
+    IntentRefused,
+    Mode,
+    ModeOutput,
+    ModeServices,
+    view_towards,
+)
+from app.modes.map_nav import MapMode, MapParams, MapView
+from app.modes.servo import ServoMode, ServoParams, ServoView
+from app.modes.waypoints import WaypointMode, WaypointParams, WaypointsView
 
-import math
-from dataclasses import dataclass
+# name -> class, in the order the operator's menu lists them
+MODES: dict[str, type] = {
+    ServoMode.name: ServoMode,
+    WaypointMode.name: WaypointMode,
+    MapMode.name: MapMode,
+}
 
-from drivers.base import VelocityCommand
-from tracking.views import VirtualView
-
-MAX_VIEW_ALTITUDE_RAD = math.radians(60.0)  # tracker views look no steeper than this
-
-
-@dataclass(frozen=True)
-class ModeOutput:
-    """One step of a mode: the command, what to tell the operator, whether it ended."""
-
-    command: VelocityCommand
-    status: str
-    done: bool
-
-
-def view_towards(azimuth_rad: float, elevation_rad: float) -> VirtualView:
-    """The tracker's virtual view centred on a direction (vehicle frame, rad), its
-    altitude kept within MAX_VIEW_ALTITUDE_RAD."""
-    alt = max(-MAX_VIEW_ALTITUDE_RAD, min(MAX_VIEW_ALTITUDE_RAD, float(elevation_rad)))
-    return VirtualView(float(azimuth_rad), alt)
+__all__ = [
+    "MODES",
+    "Applied",
+    "Cycle",
+    "IntentContext",
+    "IntentRefused",
+    "MapMode",
+    "MapParams",
+    "MapView",
+    "Mode",
+    "ModeOutput",
+    "ModeServices",
+    "ServoMode",
+    "ServoParams",
+    "ServoView",
+    "WaypointMode",
+    "WaypointParams",
+    "WaypointsView",
+    "view_towards",
+]

@@ -1,123 +1,94 @@
 """Map mode (the paper's driving mode 3): the operator clicks a goal on the map; the
 vehicle gets there around what its range sensor finds.
 
-Each cycle: the latest scan goes into the occupancy grid at the vehicle's map pose, the
-cost map (footprint inflated, a soft margin, the operator's risk and keep-out areas) is
-rebuilt, D* Lite repairs its plan from the vehicle's cell, and the follower drives it.
-Dead reckoning drifts; the map pose is the odometry pose corrected by matching each
-scan against the map (app/nav/scan_match.py), so the map and the goal stay put while
-the wheels slip. The map frame is the odometry frame at the start.
+Each cycle: the cost map (footprint inflated, a soft margin, the operator's risk and
+keep-out areas) follows the localiser's grid (app/session/localiser.py), D* Lite
+repairs its plan from the vehicle's cell, and the follower drives it. Everything here
+is in the map frame: the goal, the plan, and the pose the mode is given.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
-from app.modes import ModeOutput
+from app.modes.base import Applied, Cycle, IntentContext, IntentRefused, ModeOutput, ModeServices
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
-from app.nav.grid import BLOCKED, GridSpec, Inflation, OccupancyGrid, cost_map, scan_in_world
+from app.nav.grid import BLOCKED, Inflation, cost_map
 from app.nav.planner import DStarLite
-from app.nav.scan_match import MatchParams, compose, inverse, likelihood_field, match_scan
-from drivers.base import STOP, RangeScan, Telemetry
+from app.session.intents import MapClick
+from app.session.localiser import Localiser
+from drivers.base import STOP
 from tracking.frames import Pose
 
 
 @dataclass(frozen=True)
 class MapParams:
-    size_m: float = 30.0
-    resolution_m: float = 0.15  # 200 x 200 cells
-    centre_m: tuple[float, float] | None = None  # None: where the vehicle starts
     inflation: Inflation = Inflation()
     # a short lookahead: pure pursuit cuts the corners of the planned path by about it
     follow: FollowParams = FollowParams(arrive_m=0.1, lookahead_m=0.4)
-    scan_match: bool = True
-    match: MatchParams = MatchParams()
-    match_every: int = 1  # scans between matches
-    min_scans_to_match: int = 5
     escape_m: float = 1.0  # a start inside the inflated zone plans from a free cell this near
     max_scan_age_s: float = 1.0  # driving on a map no longer being updated is driving blind
 
 
-class MapMode:
-    """The map, the goal, the plan; state that lives across cycles."""
+@dataclass(frozen=True, eq=False)
+class MapView:
+    """The map mode for a snapshot: the goal and the planned path (map frame, m)."""
 
-    def __init__(self, air: bool, params: MapParams = MapParams()) -> None:
+    goal_xy_m: np.ndarray | None = field(repr=False)
+    path_xy_m: np.ndarray = field(repr=False)
+
+
+class MapMode:
+    """The goal and the plan on the localiser's map; state that lives across cycles."""
+
+    name: ClassVar[str] = "map"
+    intents: ClassVar[tuple[type, ...]] = (MapClick,)
+
+    def __init__(self, air: bool, localiser: Localiser, params: MapParams = MapParams()) -> None:
         self.air = air
+        self.localiser = localiser
         self.params = params
-        self.grid: OccupancyGrid | None = None
         self.goal_xy_m: np.ndarray | None = None
         self.planner: DStarLite | None = None
-        self.correction = (0.0, 0.0, 0.0)  # map <- odometry
         self.path_xy_m: np.ndarray = np.zeros((0, 2))
         self.plan_s: list[float] = []  # time of each replanning, s
-        self.matches = 0
-        self._last_scan_stamp = -math.inf
-        self._scans_seen = 0
         self._cost: np.ndarray | None = None
+        self._cost_revision = -1
         self.altitude_m: float | None = None
 
-    # --------------------------------------------------------------- frames
-    def map_pose(self, odometry_pose: Pose) -> Pose:
-        """The vehicle in the map frame: the odometry pose, corrected."""
-        o = odometry_pose
-        x, y, yaw = compose(self.correction, (o.x_m, o.y_m, o.yaw_rad))
-        return Pose(x, y, o.z_m, o.roll_rad, o.pitch_rad, yaw)
+    @classmethod
+    def build(cls, services: ModeServices) -> MapMode:
+        params = services.params.get(cls.name) or MapParams()
+        return cls(services.air, services.localiser, params)
 
-    def observe(self, telemetry: Telemetry) -> None:
-        """Take the telemetry's scan into the map (once per scan)."""
-        scan = telemetry.scan
-        if self.grid is None:
-            p = self.params
-            centre = p.centre_m or (telemetry.pose.x_m, telemetry.pose.y_m)
-            spec = GridSpec.around(centre, p.size_m, p.resolution_m)
-            self.grid = OccupancyGrid(spec)
-        if scan is None or scan.stamp_s <= self._last_scan_stamp:
-            return
-        self._last_scan_stamp = scan.stamp_s
-        self._scans_seen += 1
-        pose = self.map_pose(telemetry.pose)
-        p = self.params
-        if (
-            p.scan_match
-            and self.grid.scans >= p.min_scans_to_match
-            and self._scans_seen % p.match_every == 0
-        ):
-            pose = self._match(scan, pose, telemetry.pose)
-        s = scan_in_world(
-            pose.x_m, pose.y_m, pose.yaw_rad, scan.angles_rad, scan.ranges_m, scan.max_range_m
-        )
-        self.grid.integrate(s)
-        self._cost = None
-
-    def _match(self, scan: RangeScan, pose: Pose, odometry: Pose) -> Pose:
-        hit = np.isfinite(scan.ranges_m) & (scan.ranges_m < scan.max_range_m)
-        a, r = scan.angles_rad[hit], scan.ranges_m[hit]
-        pts = np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
-        g = self.grid
-        field = likelihood_field(g.occupied, g.spec.resolution_m, self.params.match.sigma_m)
-        best, _, moved = match_scan(
-            field, g.spec, (pose.x_m, pose.y_m, pose.yaw_rad), pts, self.params.match
-        )
-        if not moved:
-            return pose
-        self.matches += 1
-        self.correction = compose(best, inverse((odometry.x_m, odometry.y_m, odometry.yaw_rad)))
-        return self.map_pose(odometry)
+    @property
+    def grid(self):
+        return self.localiser.grid
 
     # --------------------------------------------------------------- operator
+    def apply(self, intent: MapClick, ctx: IntentContext) -> Applied:
+        xy = (intent.x_m, intent.y_m)
+        try:
+            self.set_goal(xy)
+        except ValueError as exc:
+            raise IntentRefused(f"goal refused: {exc}") from exc
+        return Applied(f"goal set at ({xy[0]:.1f}, {xy[1]:.1f}) m")
+
     def set_goal(self, xy_m) -> None:
         """A goal in the map frame (m); ValueError when it cannot be one."""
         xy = np.asarray(xy_m, dtype=np.float64).reshape(2)
-        if self.grid is None or self._scans_seen == 0:
+        grid = self.grid
+        if grid is None or self.localiser.scans_seen == 0:
             raise ValueError("no range scans from this vehicle: the map mode needs a range sensor")
-        if not np.all(np.isfinite(xy)) or not self.grid.spec.inside(self.grid.spec.cell_of(xy)):
+        if not np.all(np.isfinite(xy)) or not grid.spec.inside(grid.spec.cell_of(xy)):
             raise ValueError("the goal is outside the map")
-        cell = self.grid.spec.cell_of(xy)
-        if self.grid.keep_out[cell]:
+        cell = grid.spec.cell_of(xy)
+        if grid.keep_out[cell]:
             raise ValueError("the goal is inside a keep-out area")
         if self.cost()[cell] == BLOCKED:
             raise ValueError("the goal is on or too near an obstacle")
@@ -125,32 +96,37 @@ class MapMode:
         self.planner = None
         self.altitude_m = None
 
-    def clear_goal(self) -> None:
+    def clear(self) -> None:
         self.goal_xy_m, self.planner = None, None
         self.path_xy_m = np.zeros((0, 2))
 
-    def paint(self, kind: str, a_m, b_m) -> int:
-        if self.grid is None:
-            raise ValueError("no map yet")
-        n = self.grid.paint(kind, a_m, b_m)
-        self._cost = None
-        return n
-
     def cost(self) -> np.ndarray:
-        if self._cost is None:
+        """The cost map of the localiser's grid now (rebuilt when the grid changed)."""
+        if self._cost is None or self._cost_revision != self.localiser.revision:
             g = self.grid
             self._cost = cost_map(
                 g.occupied, g.spec.resolution_m, self.params.inflation, g.risk, g.keep_out
             )
+            self._cost_revision = self.localiser.revision
         return self._cost
 
+    def observe(self, cycle: Cycle) -> None:
+        pass  # the localiser takes the scans; the plan is repaired when driving
+
+    def view(self, pose: Pose) -> MapView:
+        return MapView(
+            None if self.goal_xy_m is None else self.goal_xy_m.copy(), self.path_xy_m.copy()
+        )
+
     # --------------------------------------------------------------- driving
-    def command(self, telemetry: Telemetry, speed_limit_m_s: float) -> ModeOutput:
+    def command(self, cycle: Cycle) -> ModeOutput:
+        """Follow the plan to the goal; the telemetry's pose is in the map frame."""
+        telemetry, speed_limit_m_s = cycle.telemetry, cycle.speed_limit_m_s
         if self.goal_xy_m is None or self.grid is None:
             return ModeOutput(STOP, "no goal", True)
-        if telemetry.stamp_s - self._last_scan_stamp > self.params.max_scan_age_s:
+        if telemetry.stamp_s - self.localiser.last_scan_stamp_s > self.params.max_scan_age_s:
             return ModeOutput(STOP, "stopped: no fresh range scan", False)
-        pose = self.map_pose(telemetry.pose)
+        pose = telemetry.pose
         if self.air and self.altitude_m is None:
             self.altitude_m = pose.z_m
         spec = self.grid.spec

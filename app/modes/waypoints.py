@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 
-from app.modes import ModeOutput
+from app.modes.base import Applied, Cycle, IntentContext, IntentRefused, ModeOutput, ModeServices
 from app.nav.follow import FollowParams, guard_command, hover_follow, pure_pursuit
-from drivers.base import STOP, Telemetry
+from app.session.intents import AddWaypoint, MapClick
+from drivers.base import STOP
 from drivers.cameras.source import Frame
 from tracking.cameras import Camera
 from tracking.errors import GroundPointError
@@ -93,8 +95,35 @@ class _Refiner:
     last_found_s: float
 
 
+@dataclass(frozen=True, eq=False)
+class WaypointMark:
+    """A waypoint for a snapshot: where it is (map frame, m, 1-sigma m), whether its
+    ground is being found again, and where it is seen from the vehicle now (vehicle
+    frame, rad; below the horizon when it is on the ground ahead)."""
+
+    number: int
+    xy_m: np.ndarray = field(repr=False)
+    sigma_m: float
+    tracking: bool
+    refinements: int
+    azimuth_rad: float
+    elevation_rad: float
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointsView:
+    """The waypoint mode for a snapshot: its waypoints in order, and the level ground's
+    height (world m) they are drawn on."""
+
+    waypoints: tuple[WaypointMark, ...]
+    ground_z_m: float
+
+
 class WaypointMode:
     """Waypoints in order; one ground tracker per waypoint refines it while it can."""
+
+    name: ClassVar[str] = "waypoints"
+    intents: ClassVar[tuple[type, ...]] = (AddWaypoint, MapClick)
 
     def __init__(
         self,
@@ -115,10 +144,45 @@ class WaypointMode:
         self._level_m: float | None = None  # smoothed ground level under the vehicle (m)
         self._level_stamp_s: float | None = None
 
+    @classmethod
+    def build(cls, services: ModeServices) -> WaypointMode:
+        params = services.params.get(cls.name) or WaypointParams()
+        return cls(services.camera, services.air, services.camera_height_m, params)
+
     # ------------------------------------------------------------- points
     @property
     def waypoints(self) -> tuple[Waypoint, ...]:
         return tuple(self._points)
+
+    def apply(self, intent, ctx: IntentContext) -> Applied:
+        """A click on the ground (AddWaypoint: back-projected from where the vehicle was
+        when the clicked frame was taken; its ground tracker starts on that frame and
+        catches up from the next one) or on the map (MapClick: taken as exact)."""
+        if isinstance(intent, MapClick):
+            try:
+                wp = self.add_world((intent.x_m, intent.y_m))
+            except GroundPointError as exc:
+                raise IntentRefused(f"waypoint refused: {exc}") from exc
+            return Applied(f"waypoint {wp.number} on the map")
+        seen = ctx.seen_at(intent.frame_stamp_s)
+        if seen is None:
+            raise IntentRefused("waypoint ignored: the clicked frame is too old (click again)")
+        pose, clicked = seen
+        try:
+            wp = self.add(intent.azimuth_rad, intent.elevation_rad, ctx.in_map(pose), clicked)
+        except GroundPointError as exc:
+            raise IntentRefused(f"waypoint refused: {exc}") from exc
+        return Applied(f"waypoint {wp.number} at {wp.range_at_click_m:.1f} m")
+
+    def view(self, pose: Pose) -> WaypointsView:
+        gz = self.ground_z(pose)
+        marks = []
+        for w in self._points:
+            az, el = ground_direction(pose, w.xy_m, gz)
+            marks.append(
+                WaypointMark(w.number, w.xy_m.copy(), w.sigma_m, w.tracking, w.refinements, az, el)
+            )
+        return WaypointsView(tuple(marks), gz)
 
     def ground_z(self, pose: Pose) -> float:
         """The level ground's height (world m): under the wheels, or the take-off ground."""
@@ -193,11 +257,12 @@ class WaypointMode:
         return grid.to_world(offset)
 
     # ------------------------------------------------------------- each frame
-    def observe(self, frame: Frame | None, telemetry: Telemetry) -> None:
+    def observe(self, cycle: Cycle) -> None:
         """Grow uncertainty by the distance driven; refine tracked waypoints.
 
         Slip is mostly a bias (a wrong wheel radius, a turn that skids one way), so the
         odometry error grows in proportion to the distance, not its square root."""
+        frame, telemetry = cycle.frame, cycle.telemetry
         pose = telemetry.pose
         if self._last_pose is not None and self._points:
             moved = math.hypot(pose.x_m - self._last_pose.x_m, pose.y_m - self._last_pose.y_m)
@@ -253,9 +318,10 @@ class WaypointMode:
                     w, xy_m=fused[0], cov_m2=fused[1], refinements=w.refinements + 1, driven_m=0.0
                 )
 
-    def command(self, telemetry: Telemetry, speed_limit_m_s: float) -> ModeOutput:
+    def command(self, cycle: Cycle) -> ModeOutput:
         """Drive to the first waypoint, passing the intermediate ones without stopping;
         stop on the last (the quadrotor keeps holding its altitude)."""
+        telemetry, speed_limit_m_s = cycle.telemetry, cycle.speed_limit_m_s
         pose = telemetry.pose
         if self.air and self.altitude_m is None:
             self.altitude_m = pose.z_m
@@ -283,7 +349,3 @@ class WaypointMode:
             reached.append(w.number)
         hold = STOP if not self.air else out.command
         return ModeOutput(hold, "arrived" if reached else "no waypoints", True)
-
-    def direction_of(self, waypoint: Waypoint, pose: Pose) -> tuple[float, float]:
-        """Where a waypoint is seen now (vehicle frame, rad): for drawing it."""
-        return ground_direction(pose, waypoint.xy_m, self.ground_z(pose))

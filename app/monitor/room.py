@@ -18,18 +18,16 @@ from collections import deque
 
 import cv2
 import numpy as np
-import viser
 import viser.transforms as vtf
 import viser.uplot as uplot
 
 from app.monitor.envelope import Envelope, EnvelopeMonitor, MonitorState, StopAll, VehicleStop
 from app.monitor.watch import SimulatedWatch
-from app.session.control import is_loopback_only
+from app.web.page import Page
 from drivers.errors import CameraError
 from drivers.sim.arm import arm_rig
 from tracking.arm.model import ArmModel, link_transforms
 from tracking.arm.tracker import ArmEstimate, ArmTracker
-from tracking.errors import ConfigError
 
 PLOT_S = 20.0  # seconds of joint angles shown
 COLOURS = {"tracking": (40, 200, 40), "uncertain": (255, 160, 0), "fault": (230, 30, 30)}
@@ -53,8 +51,6 @@ class MonitorRoom:
         stop_vehicle=None,
         watch=None,
     ) -> None:
-        if not is_loopback_only(host):
-            raise ConfigError(f"the monitor room binds the loopback interface only, not {host}")
         self.model = model
         self.envelope = Envelope.from_model(model)
         if watch is None:
@@ -92,8 +88,9 @@ class MonitorRoom:
         self._motion_changed = threading.Event()
         self.frames_shown = 0
         self.log: list[str] = []
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.url = f"http://{host}:{self.server.get_port()}/"
+        # the loopback interface only
+        self.page = Page("monitor room", host, port, control_width="large")
+        self.server, self.url = self.page.server, self.page.url
         self._build()
         self._thread = threading.Thread(target=self._loop, name="monitor-room", daemon=True)
         self._drawer = threading.Thread(target=self._draw_loop, name="monitor-draw", daemon=True)
@@ -101,7 +98,6 @@ class MonitorRoom:
     # ---------------------------------------------------------------- page
     def _build(self) -> None:
         g = self.server.gui
-        g.configure_theme(show_logo=False, show_share_button=False, control_width="large")
         cam = self.camera
         self.image = g.add_image(
             np.zeros((cam.height, cam.width, 3), np.uint8),
@@ -253,7 +249,7 @@ class MonitorRoom:
             if t.is_alive():
                 t.join(timeout=3)
         self.watch.close()
-        self.server.stop()
+        self.page.stop()
 
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz

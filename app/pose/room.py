@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import viser
 import viser.transforms as vtf
 
-from app.session.control import is_loopback_only
-from app.web.board import CAMERA_FOV_RAD, ImagePlane, hold_camera, pixel_of_click
+from app.web.board import CAMERA_FOV_RAD, ImagePlane, board_camera, hold_camera, pixel_of_click
+from app.web.page import Page
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.cameras.source import CameraSource
 from drivers.errors import VehicleError
@@ -105,8 +104,6 @@ class PoseRoom:
     ) -> None:
         if not isinstance(camera.model, PinholeCamera):
             raise ConfigError("the pose room needs a pinhole camera (e.g. camera=forward)")
-        if not is_loopback_only(host):
-            raise ConfigError(f"the pose room binds the loopback interface only, not {host}")
         self.vehicle, self.camera, self.target = vehicle, camera, target
         self.model: PinholeCamera = camera.model
         self.vehicle_from_camera = vehicle_from_cv_camera(camera_mount or Pose())
@@ -132,8 +129,8 @@ class PoseRoom:
         self._stop = threading.Event()
         self.frames_shown = 0
         self.errors = 0
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.url = f"http://{host}:{self.server.get_port()}/"
+        self.page = Page("pose room", host, port)  # the loopback interface only
+        self.server, self.url = self.page.server, self.page.url
         self._build()
         self._thread = threading.Thread(target=self._loop, name="pose-room", daemon=True)
 
@@ -145,13 +142,7 @@ class PoseRoom:
 
     def _build(self) -> None:
         s = self.server
-        s.scene.set_up_direction("-y")
-        s.gui.configure_theme(show_logo=False, show_share_button=False)
-        s.gui.main_panel.dock_right()
-        s.initial_camera.position = (0.0, 0.0, -self.fit_distance(16 / 9))
-        s.initial_camera.look_at = (0.0, 0.0, 0.0)
-        s.initial_camera.up = (0.0, -1.0, 0.0)
-        s.initial_camera.fov = CAMERA_FOV_RAD
+        board_camera(s, self.fit_distance(16 / 9))
         p = self.plane
         self.image_handle = s.scene.add_image(
             "/camera",
@@ -322,8 +313,7 @@ class PoseRoom:
 
     def _say(self, text: str) -> None:
         self.messages.append(text)
-        for client in self.server.get_clients().values():
-            client.add_notification("pose room", text, auto_close_seconds=5.0)
+        self.page.tell(text, seconds=5.0)
 
     # ---------------------------------------------------------------- loop
     def start(self) -> None:
@@ -427,7 +417,7 @@ class PoseRoom:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=3.0)
-        self.server.stop()
+        self.page.stop()
 
 
 def _fmt(p: Pose) -> str:

@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from app.session.session import Snapshot
+from app.session.intents import intent_to_dict
+from app.session.snapshot import Snapshot
 from tracking.views import Panorama
 
 TIME_SCHEMA = {
@@ -366,13 +367,4 @@ class SessionRecorder:
             )
 
     def _write_intent(self, wall_s: float, stamp_s: float, intent) -> None:
-        fields = {}
-        if dataclasses.is_dataclass(intent):
-            for f in dataclasses.fields(intent):
-                v = getattr(intent, f.name)
-                if isinstance(v, np.ndarray):
-                    v = v.tolist()
-                elif dataclasses.is_dataclass(v):
-                    v = repr(v)
-                fields[f.name] = _finite(v) if isinstance(v, float) else v
-        self._add("/intent", wall_s, stamp_s, {"kind": type(intent).__name__, "fields": fields})
+        self._add("/intent", wall_s, stamp_s, intent_to_dict(intent))

@@ -15,7 +15,6 @@ import json
 import math
 import threading
 import time
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import cv2
 import numpy as np
 from mcap.reader import make_reader
 
-from app.session import intents as intent_types
+from app.session.intents import intent_from_dict
 from drivers.base import Capabilities, Telemetry, Vehicle, VelocityCommand
 from drivers.cameras.source import CameraSource, Frame
 from tracking.cameras import camera_from_dict
@@ -203,14 +202,12 @@ class ReplayVehicle(Vehicle):
 
 
 def intent_from_record(d: dict):
-    """The intent object a recorded /intent message describes, or None if unknown."""
-    cls = getattr(intent_types, d.get("kind", ""), None)
-    if cls not in typing.get_args(intent_types.Intent):
+    """The intent object a recorded /intent message describes, or None if it is not one
+    (an unknown kind, malformed fields: counted out, the replay goes on)."""
+    try:
+        return intent_from_dict(d)
+    except ConfigError:
         return None
-    fields = dict(d.get("fields", {}))
-    if cls is intent_types.Designate:
-        fields["corners_rad"] = np.asarray(fields["corners_rad"], dtype=np.float64)
-    return cls(**fields)
 
 
 class IntentFeeder:
@@ -223,7 +220,7 @@ class IntentFeeder:
 
     def feed(self, session, stamp_s: float) -> None:
         while self._next < len(self.items) and self.items[self._next][0] <= stamp_s + 1e-9:
-            session.inbox.put(self.items[self._next][1])
+            session.replay_intent(self.items[self._next][1])
             self._next += 1
 
     def rewind(self, stamp_s: float) -> None:
@@ -280,7 +277,9 @@ def main(argv: list[str]) -> int:
     import argparse
 
     from app.cli import serve_session
-    from app.console.page import OperatorUI
+    from app.console.page import OperatorUI, console_gate
+    from app.session.control import DEFAULT_DEADMAN_S
+    from app.session.link import LocalLink
     from app.session.session import Session
 
     ap = argparse.ArgumentParser(prog="omniteleop replay", description=main.__doc__)
@@ -296,9 +295,10 @@ def main(argv: list[str]) -> int:
     ref: list = []
     feeder = IntentFeeder(rec)
     vehicle = ReplayVehicle(rec, camera)
-    session = Session(vehicle, ReplayingCamera(camera, feeder, ref))
+    gate = console_gate(args.host, DEFAULT_DEADMAN_S)
+    session = Session(vehicle, ReplayingCamera(camera, feeder, ref), control=gate, name=args.file)
     ref.append(session)
-    ui = OperatorUI(session, host=args.host, port=args.port)
+    ui = OperatorUI(LocalLink(session), host=args.host, port=args.port)
     add_replay_controls(ui.server.gui, camera, feeder)
     try:
         serve_session(

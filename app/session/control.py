@@ -3,18 +3,40 @@
 The vehicle moves only while the controlling operator's page is connected and answers
 its heartbeat (deadman_s, 0.5 s by default); everyone else watches. When the console is
 reachable from other machines, control also needs the session token printed at start-up.
-Pure state with an injected clock; the UI feeds it, the session asks it.
+Operators are named by strings (a page: "page-3"; over the fleet "console-a/page-3").
+Pure state with an injected clock; the session owns it and feeds it the operators'
+control intents (app/session/intents.py); the UI only learns the outcome from the
+session's snapshots.
 """
 
 from __future__ import annotations
 
 import hmac
+import math
 import secrets
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 DEFAULT_DEADMAN_S = 0.5
+
+
+@dataclass(frozen=True)
+class ControlView:
+    """Who drives: the controlling operator ("" for none), how long ago it was heard (s,
+    inf for never), the deadman time (s), whether control needs the session token, how
+    often it changed hands, and who gave the right token."""
+
+    owner: str
+    heartbeat_age_s: float
+    deadman_s: float
+    token_required: bool
+    handovers: int
+    authorised: tuple[str, ...] = ()  # operators whose token was right
+
+
+NO_CONTROL_GATE = ControlView("", math.inf, math.inf, False, 0)
 
 
 def is_loopback_only(host: str) -> bool:
@@ -33,9 +55,9 @@ class ControlGate:
         self.token = token  # None: no token needed (loopback only)
         self._clock = clock
         self._lock = threading.Lock()
-        self._controller: int | None = None
+        self._controller: str | None = None
         self._last_beat = -float("inf")
-        self._authorised: set[int] = set()
+        self._authorised: set[str] = set()
         self.handovers = 0
 
     @staticmethod
@@ -43,51 +65,51 @@ class ControlGate:
         return secrets.token_urlsafe(12)
 
     # ------------------------------------------------------------- clients
-    def authorise(self, client_id: int, token: str) -> bool:
+    def authorise(self, operator: str, token: str) -> bool:
         """Check a client's token; True when it may now take control."""
         ok = self.token is None or hmac.compare_digest(token.strip(), self.token)
         if ok:
             with self._lock:
-                self._authorised.add(client_id)
+                self._authorised.add(operator)
         return ok
 
-    def may_control(self, client_id: int) -> bool:
-        return self.token is None or client_id in self._authorised
+    def may_control(self, operator: str) -> bool:
+        return self.token is None or operator in self._authorised
 
-    def take(self, client_id: int) -> int | None:
-        """Give control to client_id (if allowed); returns the previous controller."""
-        if not self.may_control(client_id):
+    def take(self, operator: str) -> str | None:
+        """Give control to the operator (if allowed); returns the previous controller."""
+        if not self.may_control(operator):
             raise PermissionError("this page needs the session token to take control")
         with self._lock:
             previous = self._controller
-            if previous != client_id:
-                self._controller = client_id
+            if previous != operator:
+                self._controller = operator
                 self._last_beat = self._clock()  # fresh from the click that took it
                 self.handovers += 1
             return previous
 
-    def release(self, client_id: int) -> bool:
+    def release(self, operator: str) -> bool:
         """The client left (or gave up control); True if it was the controller."""
         with self._lock:
-            self._authorised.discard(client_id)
-            if self._controller == client_id:
+            self._authorised.discard(operator)
+            if self._controller == operator:
                 self._controller = None
                 return True
             return False
 
-    def beat(self, client_id: int) -> None:
+    def beat(self, operator: str) -> None:
         """The controlling page answered its heartbeat."""
         with self._lock:
-            if self._controller == client_id:
+            if self._controller == operator:
                 self._last_beat = self._clock()
 
     # ------------------------------------------------------------- questions
     @property
-    def controller(self) -> int | None:
+    def controller(self) -> str | None:
         return self._controller
 
-    def is_controller(self, client_id: int) -> bool:
-        return self._controller is not None and self._controller == client_id
+    def is_controller(self, operator: str) -> bool:
+        return self._controller is not None and self._controller == operator
 
     def heartbeat_age_s(self) -> float:
         with self._lock:
@@ -96,3 +118,13 @@ class ControlGate:
     def live(self) -> bool:
         """A controlling operator is connected and was heard within the deadman time."""
         return self.heartbeat_age_s() <= self.deadman_s
+
+    def view(self) -> ControlView:
+        """Who drives, for the snapshot."""
+        with self._lock:
+            owner = self._controller or ""
+            age = self._clock() - self._last_beat if self._controller is not None else math.inf
+            authorised = tuple(sorted(self._authorised))
+        return ControlView(
+            owner, age, self.deadman_s, self.token is not None, self.handovers, authorised
+        )

@@ -102,3 +102,15 @@ def pixel_of_click(plane: ImagePlane, origin, direction) -> tuple[float, float] 
         return None
     px, py = plane.pixel_of(*hit)
     return (px, py) if plane.contains(px, py) else None
+
+
+def board_camera(server: viser.ViserServer, distance: float) -> None:
+    """Set a board page's scene up: image up is -y, the panel docked right, the initial
+    camera (and "Reset View") at (0, 0, -distance) looking at the origin."""
+    s = server
+    s.scene.set_up_direction("-y")
+    s.gui.main_panel.dock_right()
+    s.initial_camera.position = (0.0, 0.0, -distance)
+    s.initial_camera.look_at = (0.0, 0.0, 0.0)
+    s.initial_camera.up = (0.0, -1.0, 0.0)
+    s.initial_camera.fov = CAMERA_FOV_RAD

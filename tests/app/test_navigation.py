@@ -2,14 +2,17 @@
 a loopback drive in each mode through the session."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from app.modes.map_nav import MapMode, MapParams
+from app.modes.base import Cycle
+from app.modes.map_nav import MapMode
 from app.nav.grid import BLOCKED, GridSpec, OccupancyGrid, cost_map, scan_in_world
 from app.nav.planner import DStarLite, astar
 from app.session.intents import AddWaypoint, MapClick, PaintArea, SetMode
+from app.session.localiser import Localiser, LocaliserParams
 from app.session.session import Session
 from drivers import open_vehicle
 from drivers.sim.vehicle import SimVehicle
@@ -129,15 +132,16 @@ def test_the_scanner_sees_a_wall_where_it_is():
 def test_map_mode_replans_around_what_it_finds_and_scan_matching_holds_the_pose():
     sc, start, goal = obstacle_world(1)
     v = SimVehicle(sc, seed=1, slip=0.05)
-    mode = MapMode(False, MapParams(size_m=20.0, resolution_m=0.1, centre_m=(0.0, 0.0)))
+    loc = Localiser(LocaliserParams(size_m=20.0, resolution_m=0.1, centre_m=(0.0, 0.0)))
+    mode = MapMode(False, loc)
     tel = v.telemetry()
-    mode.observe(tel)
+    loc.observe(tel)
     mode.set_goal(goal)
     first_path = None
     for _ in range(1500):
         tel = v.telemetry()
-        mode.observe(tel)
-        out = mode.command(tel, 0.8)
+        loc.observe(tel)
+        out = mode.command(in_map(loc, tel, 0.8))
         if first_path is None and len(mode.path_xy_m):
             first_path = mode.path_xy_m.copy()
         v.send(out.command)
@@ -150,13 +154,18 @@ def test_map_mode_replans_around_what_it_finds_and_scan_matching_holds_the_pose(
     assert v.sim.collisions == 0
     assert math.hypot(end.x_m - goal[0], end.y_m - goal[1]) < 0.5
     drift = math.hypot(tel.pose.x_m - end.x_m, tel.pose.y_m - end.y_m)
-    mp = mode.map_pose(tel.pose)
+    mp = loc.map_pose(tel.pose)
     assert drift > 0.3  # the wheels slipped
     assert math.hypot(mp.x_m - end.x_m, mp.y_m - end.y_m) < drift / 3
     # the first plan went through places later seen blocked: it was replanned around them
     rows, cols = mode.grid.spec.cells_of(first_path[1:-1])
     assert np.any(mode.cost()[rows, cols] == BLOCKED)
     assert len(mode.plan_s) > 10
+
+
+def in_map(loc: Localiser, tel, speed_m_s: float, frame=None) -> Cycle:
+    """A mode's cycle: the telemetry with its pose in the localiser's map frame."""
+    return Cycle(frame, replace(tel, pose=loc.map_pose(tel.pose)), speed_m_s)
 
 
 def _run_until(session, pred, steps):
@@ -243,7 +252,7 @@ def test_the_quadrotor_flies_to_a_waypoint_at_its_altitude():
         heights = []
         for _ in range(600):
             t = v.telemetry()
-            out = mode.command(t, 1.0)
+            out = mode.command(Cycle(None, t, 1.0))
             v.send(out.command)
             if out.done:
                 break
@@ -256,20 +265,19 @@ def test_the_quadrotor_flies_to_a_waypoint_at_its_altitude():
 
 
 def test_map_mode_refuses_without_a_scanner_and_stops_when_scans_stop():
-    from dataclasses import replace
-
-    mode = MapMode(False)
+    loc = Localiser()
+    mode = MapMode(False, loc)
     v = SimVehicle("street")
     tel = v.telemetry()
-    mode.observe(replace(tel, scan=None))
+    loc.observe(replace(tel, scan=None))
     with pytest.raises(ValueError, match="range sensor"):
         mode.set_goal((3.0, 0.0))
-    mode.observe(tel)
+    loc.observe(tel)
     mode.set_goal((3.0, 0.0))
-    out = mode.command(tel, 0.5)
+    out = mode.command(in_map(loc, tel, 0.5))
     assert not out.command.is_zero
     later = replace(tel, stamp_s=tel.stamp_s + 1.5, scan=None)
-    out = mode.command(later, 0.5)
+    out = mode.command(in_map(loc, later, 0.5))
     assert out.command.is_zero and "no fresh range scan" in out.status
 
 
@@ -296,8 +304,8 @@ def test_the_refinement_finds_the_clicked_ground_again_and_undoes_the_slip():
         assert wp.tracking == refine
         for _ in range(int(40 * sc.rate_hz)):
             tel = v.telemetry()
-            mode.observe(frame, tel)
-            out = mode.command(tel, 0.6)
+            mode.observe(Cycle(frame, tel, 0.6))
+            out = mode.command(Cycle(frame, tel, 0.6))
             v.send(out.command)
             if out.done:
                 break

@@ -17,8 +17,8 @@ from drivers import open_vehicle
 from drivers.sim.can_peers import AgilexBasePeer, SimulationPlant
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer, SimulationQuadrotor
 from drivers.sim.vehicle import SimVehicle
-from tests.conftest import poster_designation
 from tests.drivers.helpers import free_port
+from tests.sessions import poster_designation
 
 POSTER = "poster-astronaut"
 ARRIVE = 2 * math.atan(1.2 / 2.7)  # the poster's width seen from 2.7 m

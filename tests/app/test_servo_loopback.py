@@ -8,7 +8,7 @@ from app.modes.servo import ServoParams
 from app.session.intents import Designate, EStop
 from app.session.session import Session
 from drivers import open_vehicle
-from tests.conftest import driving_session, poster_designation
+from tests.sessions import driving_session, poster_designation
 
 POSTER = "poster-astronaut"
 POSTER_HALF_WIDTH_M = 1.2

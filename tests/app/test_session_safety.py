@@ -9,7 +9,7 @@ from app.session.intents import Designate, Inbox, SetSpeedLimit
 from app.session.session import Session
 from drivers import VelocityCommand, open_vehicle
 from drivers.errors import VehicleError
-from tests.conftest import driving_session
+from tests.sessions import driving_session
 from tracking.errors import ConfigError
 
 POSTER = "poster-astronaut"
@@ -37,8 +37,8 @@ def test_estop_survives_a_flood_of_intents():
 
 def test_a_track_that_stops_updating_stops_the_vehicle():
     vehicle, session = driving_session()
-    frozen = session.track
-    session.tracker.update = lambda *a, **k: frozen  # the tracker hangs on one state
+    frozen = session.modes["servo"].track
+    session.modes["servo"].tracker.update = lambda *a, **k: frozen  # the tracker hangs on one state
     for _ in range(8):
         session.step()
     assert session.sent[-1][1].is_zero
@@ -80,7 +80,7 @@ def test_a_fault_in_the_loop_latches_the_estop():
     def broken(*a, **k):
         raise RuntimeError("tracker fault")
 
-    session.tracker.update = broken
+    session.modes["servo"].tracker.update = broken
     session.run(threading.Event())
     assert isinstance(session.failure, RuntimeError)
     assert session.estopped and vehicle.sim.last_command.is_zero
@@ -111,7 +111,7 @@ def test_target_gone_for_good_stops_the_vehicle_within_2_s():
             assert cmd.is_zero  # and it stays stopped
         assert cmd.yaw_rate_rad_s == 0.0 and cmd.forward_m_s <= 0.25  # no turning blind
     assert stopped_at is not None and stopped_at - t_lost <= 2.0 + 1 / sim.scenario.rate_hz
-    assert session.track.status in ("wide search", "lost")
+    assert session.modes["servo"].track.status in ("wide search", "lost")
     vehicle.close()
 
 
@@ -120,7 +120,7 @@ def test_a_drive_ends_when_the_controlling_page_is_not_heard():
     from app.session.intents import Designate
     from app.session.session import Session
     from drivers import open_vehicle
-    from tests.conftest import poster_designation
+    from tests.sessions import poster_designation
 
     class Clock:
         t = 0.0
@@ -133,17 +133,18 @@ def test_a_drive_ends_when_the_controlling_page_is_not_heard():
     with open_vehicle("sim://skid-steer") as vehicle:
         session = Session(vehicle, vehicle.camera, control=gate)
         session.step()
-        gate.take(7)
-        session.inbox.put(Designate(poster_designation(vehicle.sim, "poster-astronaut")))
+        gate.take("page-7")
+        corners = poster_designation(vehicle.sim, "poster-astronaut")
+        session.inbox.put(Designate(corners, operator="page-7"))
         for _ in range(20):
             clock.t += 0.05
-            gate.beat(7)
+            gate.beat("page-7")
             session.step()
         assert session.driving and session.sent[-1][1].forward_m_s > 0
         clock.t += 0.6  # the page went quiet (a dead network, a frozen tab)
         snap = session.step()
         assert not session.driving and session.sent[-1][1].is_zero
         assert any("not heard" in n for n in snap.notices)
-        gate.beat(7)  # it comes back: the old drive does not resume by itself
+        gate.beat("page-7")  # it comes back: the old drive does not resume by itself
         session.step()
         assert not session.driving and session.sent[-1][1].is_zero

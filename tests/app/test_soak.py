@@ -1,8 +1,12 @@
 """Two minutes of the console on the simulator, realtime, with its page server and a
 recorder: no memory growth, no missed cycles (`make soak` runs the hour). The two minutes
-run in a process of their own, beside the tracking tests (tests/conftest.py)."""
+run in a process of their own, beside the tracking tests (tests/soak_run.py)."""
+
+import pytest
 
 from tests.bench.soak import MAX_GROWTH_MB, MIN_CYCLE_SHARE
+
+pytestmark = pytest.mark.soak
 
 
 def test_two_minutes_of_the_console_grow_no_memory_and_miss_no_cycles(soak_process):

@@ -15,7 +15,7 @@ from app.console.world_scene import (
     world_to_scene,
 )
 from app.modes.waypoints import Waypoint
-from app.session.session import NavView
+from app.session.snapshot import NavView
 from tracking.frames import Pose
 from tracking.views import VirtualView
 

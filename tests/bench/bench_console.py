@@ -19,14 +19,16 @@ import numpy as np
 from app.session.intents import Designate
 from app.session.session import Session
 from drivers import open_vehicle
-from tests.conftest import poster_designation
+from tests.sessions import as_controller, poster_designation
 
 CYCLES = 300
 
 
 def drive(session, vehicle, cycles):
     session.step()
-    session.inbox.put(Designate(poster_designation(vehicle.sim, "poster-astronaut")))
+    session.post(
+        as_controller(session, Designate(poster_designation(vehicle.sim, "poster-astronaut")))
+    )
     lat = []
     for _ in range(cycles):
         snap = session.step()
@@ -52,7 +54,7 @@ def with_browser() -> tuple[list[float], list[float]]:
         pump = threading.Thread(target=run_loop)
         deadline = time.monotonic() + 30
         pump.start()
-        while not ui.gate.live() and time.monotonic() < deadline:
+        while not session.control.live() and time.monotonic() < deadline:
             time.sleep(0.1)
         stop.set()
         pump.join()
@@ -100,7 +102,9 @@ def page_rates(n_pages: int, scene_3d: bool = False, seconds: float = 10.0, view
         deadline = time.monotonic() + 30
         while len(ui.server.get_clients()) < n_pages and time.monotonic() < deadline:
             time.sleep(0.1)
-        session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
+        session.post(
+            as_controller(session, Designate(poster_designation(v.sim, "poster-astronaut")))
+        )
         if scene_3d:
             pages[0].get_by_label("3D scene").check(force=True)
         for p in pages:
@@ -128,11 +132,12 @@ def _console_with_pages(n_pages: int, throttle_first: float = 1.0, viewport=(140
 
     from app.console.page import OperatorUI
     from app.session.control import ControlGate
-    from tests.browser.conftest import ARGS, CHROMIUM
+    from app.session.link import LocalLink
+    from tests.browser.console import ARGS, CHROMIUM
 
     v = open_vehicle("sim://skid-steer?realtime=1")
     session = Session(v, v.camera, control=ControlGate(2.0))
-    ui = OperatorUI(session, host="127.0.0.1", port=0)
+    ui = OperatorUI(LocalLink(session), host="127.0.0.1", port=0)
     ui.start()
     pw = sync_playwright().start()
     ctx = pw.chromium.launch_persistent_context(
@@ -166,10 +171,12 @@ def loop_under_pages(n_pages: int, throttle: float, seconds: float = 20.0):
     v, session, ui, pages, close = _console_with_pages(n_pages, throttle)
     try:
         deadline = time.monotonic() + 30
-        while not ui.gate.live() and time.monotonic() < deadline:
+        while not session.control.live() and time.monotonic() < deadline:
             session.step()
         session.step()
-        session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
+        session.post(
+            as_controller(session, Designate(poster_designation(v.sim, "poster-astronaut")))
+        )
         periods, lat = [], []
         t_prev = time.monotonic()
         t_end = t_prev + seconds
@@ -200,14 +207,14 @@ def click_to_first_command(clicks: int = 10) -> list[float]:
     out = []
     try:
         deadline = time.monotonic() + 30
-        while not ui.gate.live() and time.monotonic() < deadline:
+        while not session.control.live() and time.monotonic() < deadline:
             time.sleep(0.1)
-        session.inbox.put(SetMode("waypoints"))
+        session.post(as_controller(session, SetMode("waypoints")))
         time.sleep(1.0)
         client = next(iter(ui.server.get_clients().values()))
         rng = np.random.default_rng(0)
         for _ in range(clicks):
-            session.inbox.put(Cancel())
+            session.post(as_controller(session, Cancel()))
             time.sleep(1.0)
             pose = v.sim.pose()
             a = rng.uniform(-1, 1)

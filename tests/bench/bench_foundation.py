@@ -21,7 +21,7 @@ from app.session.session import Session
 from drivers import open_vehicle
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.world import load_world
-from tests.conftest import poster_designation
+from tests.sessions import poster_designation
 from tracking.cameras import UnifiedCamera
 from tracking.frames import Pose
 from tracking.views import Panorama, ViewLUT, VirtualView

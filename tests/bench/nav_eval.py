@@ -26,10 +26,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.modes.map_nav import MapMode, MapParams
+from app.modes.base import Cycle
+from app.modes.map_nav import MapMode
 from app.modes.waypoints import WaypointMode, WaypointParams
 from app.nav.grid import GridSpec, Inflation, cost_map
 from app.nav.planner import astar
+from app.session.localiser import Localiser, LocaliserParams
 from drivers.sim.scenario import load_scenario
 from drivers.sim.vehicle import SimVehicle
 from drivers.sim.world import TerrainFeature
@@ -90,7 +92,7 @@ def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama):
     ray_w = pose.rotation @ direction_to_ray(float(az), float(el))
     truth = pose.position_m[:2] + ray_w[:2] * (pose.z_m / -ray_w[2])
     mode = WaypointMode(sc.camera, air=False, params=WaypointParams(refine=refine))
-    maps = MapMode(air=False, params=MapParams(centre_m=tuple(start)))
+    maps = Localiser(LocaliserParams(centre_m=tuple(start)))
     tel = v.telemetry()
     maps.observe(tel)
     wp = mode.add(float(az), float(el), maps.map_pose(tel.pose), frame)
@@ -100,8 +102,8 @@ def waypoint_trial(seed: int, rough: bool, refine: bool, pano: Panorama):
         tel = v.telemetry()
         maps.observe(tel)
         tel = replace(tel, pose=maps.map_pose(tel.pose))
-        mode.observe(frame if refine else None, tel)
-        out = mode.command(tel, SPEED_M_S)
+        mode.observe(Cycle(frame if refine else None, tel, SPEED_M_S))
+        out = mode.command(Cycle(frame, tel, SPEED_M_S))
         v.send(out.command)
         if out.done:
             done = True
@@ -167,25 +169,28 @@ def map_trial(seed: int, scan_match: bool):
     sc, start, goal = obstacle_world(seed)
     v = SimVehicle(sc, seed=seed, slip=SLIP)
     sim = v.sim
-    params = MapParams(size_m=20.0, resolution_m=0.1, centre_m=(0.0, 0.0), scan_match=scan_match)
-    mode = MapMode(air=False, params=params)
+    params = LocaliserParams(
+        size_m=20.0, resolution_m=0.1, centre_m=(0.0, 0.0), scan_match=scan_match
+    )
+    loc = Localiser(params)
+    mode = MapMode(air=False, localiser=loc)
     tel = v.telemetry()
-    mode.observe(tel)
+    loc.observe(tel)
     mode.set_goal(goal)
     driven, prev, status = 0.0, start.copy(), ""
     dstar_s, astar_s = [], []
     reached = False
     for step in range(int(120 * sc.rate_hz)):
         tel = v.telemetry()
-        mode.observe(tel)
+        loc.observe(tel)
         n_before = len(mode.plan_s)
-        out = mode.command(tel, 0.8)
+        out = mode.command(Cycle(None, replace(tel, pose=loc.map_pose(tel.pose)), 0.8))
         status = out.status
         if step % 10 == 5 and len(mode.plan_s) > n_before and mode.planner is not None:
             # the same step's problem from scratch: A* on the same cost map and cells
             dstar_s.append(mode.plan_s[-1])
             spec = mode.grid.spec
-            here = mode.map_pose(tel.pose)
+            here = loc.map_pose(tel.pose)
             t0 = time.perf_counter()
             astar(mode.cost(), spec.cell_of((here.x_m, here.y_m)), spec.cell_of(goal))
             astar_s.append(time.perf_counter() - t0)
@@ -201,7 +206,7 @@ def map_trial(seed: int, scan_match: bool):
     end = sim.pose()
     tel = v.telemetry()
     drift = math.hypot(tel.pose.x_m - end.x_m, tel.pose.y_m - end.y_m)
-    mp = mode.map_pose(tel.pose)
+    mp = loc.map_pose(tel.pose)
     map_err = math.hypot(mp.x_m - end.x_m, mp.y_m - end.y_m)
     optimal = known_map_length(sc, mode.grid.spec, start, goal, params.inflation)
     goal_err = math.hypot(end.x_m - goal[0], end.y_m - goal[1])

@@ -19,10 +19,13 @@ import numpy as np
 
 from app.console.page import OperatorUI
 from app.recording.recorder import SessionRecorder
-from app.session.intents import Cancel, Designate, Resume
+from app.session.control import ControlGate
+from app.session.intents import Cancel, Designate, EStop, Heartbeat, Resume, TakeControl
+from app.session.link import LocalLink
 from app.session.session import Session
 from drivers import open_vehicle
 
+SOAK_OPERATOR = "soak"
 MAX_GROWTH_MB = 30.0  # after the warm-up
 MIN_CYCLE_SHARE = 0.95  # of the camera's frames
 
@@ -37,8 +40,12 @@ def rss_mb() -> float:
 def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
     """Run the console for `seconds`; returns the figures (and prints a line a minute)."""
     vehicle = open_vehicle("sim://skid-steer?scenario=street&realtime=1")
-    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.4)
-    ui = OperatorUI(session, port=0)
+    # the soak itself is the operator in control (no page connects): it feeds the
+    # deadman once a second, as a page's heartbeat would
+    gate = ControlGate(deadman_s=2.0)
+    session = Session(vehicle, vehicle.camera, speed_limit_m_s=0.4, control=gate)
+    ui = OperatorUI(LocalLink(session), port=0)
+    session.post(TakeControl(SOAK_OPERATOR))
     tmp = tempfile.TemporaryDirectory()
     session.recorder = SessionRecorder(Path(tmp.name) / "soak.mcap", ui.panorama, image_rate_hz=2.0)
     stop = threading.Event()
@@ -56,13 +63,14 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
         while time.monotonic() - t0 < seconds:
             time.sleep(1.0)
             n += 1
+            session.post(Heartbeat(SOAK_OPERATOR))
             if n % 10 == 0:  # designate again: a new tracker, a new template
-                session.inbox.put(Cancel("soak"))
-                session.inbox.put(Designate(corners))
+                session.post(Cancel("soak", operator=SOAK_OPERATOR))
+                session.post(Designate(corners, operator=SOAK_OPERATOR))
             if n % 37 == 0:
-                session.emergency_stop("soak")
+                session.post(EStop("soak", operator=SOAK_OPERATOR))
                 time.sleep(0.2)
-                session.inbox.put(Resume())
+                session.post(Resume(operator=SOAK_OPERATOR))
             elapsed = time.monotonic() - t0
             if base_mem is None and elapsed >= warmup_s:
                 base_mem, base_cycles, base_t = rss_mb(), session.cycles, time.monotonic()

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from tests.conftest import poster_designation
+from tests.sessions import poster_designation
 
 
 def wait_for(pred, timeout_s):
@@ -202,11 +202,11 @@ def drag_between(page, start, end, gesture: str | None = "scene-rect-select") ->
     return seen
 
 
-def designate_poster(ui, vehicle, poster="poster-astronaut") -> None:
-    """The console's designation of the poster without the browser's gesture, for tests
-    whose subject is elsewhere (the deadman, the space bar): through the same mapping
-    the drag's box takes, from the panorama's plane on."""
+def designate_poster(ui, vehicle, client, poster="poster-astronaut") -> None:
+    """The console's designation of the poster by the page `client` without the browser's
+    gesture, for tests whose subject is elsewhere (the deadman, the space bar): through
+    the same mapping the drag's box takes, from the panorama's plane on."""
     (x0, y0), (x1, y1) = poster_box_px(ui, vehicle, poster)
     plane = ui.layout.panorama
     box = [plane.point_of(x, y) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
-    assert ui.designate_plane_box(np.array(box)) == "designated"
+    assert ui.designate_plane_box(np.array(box), client) == "designated"

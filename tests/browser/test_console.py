@@ -44,7 +44,7 @@ def test_drag_designates_and_estop_stops(console, page):
         region = panorama_region()
     assert region.size > 10000 and region.std() > 15, "the panorama looks blank"
     client = next(iter(ui.server.get_clients().values()))
-    assert ui.gate.is_controller(client.client_id)  # the first page on 127.0.0.1 drives
+    assert session.control.is_controller(ui.operator(client))  # the first page on 127.0.0.1 drives
     assert all(c.is_zero for _, c in session.sent[-5:])
     close_notifications(page)
     drag_poster(page, ui, client, vehicle)
@@ -53,14 +53,14 @@ def test_drag_designates_and_estop_stops(console, page):
         session.mode_status,
         ui.drags_seen,
         session.notices_since(0),
-        ui.gate.controller,
+        session.control.controller,
         client.client_id,
     )
-    assert session.track is not None and session.track.tracking
+    assert session.modes["servo"].track is not None and session.modes["servo"].track.tracking
     assert wait_for(lambda: vehicle.sim.state.forward_m_s > 0.05, 5)
     # the live plots: the tracker's correlation beside its threshold, the speeds
     assert wait_for(lambda: np.isfinite(ui.track_plot.data[3]).sum() > 3, 5)
-    assert np.all(ui.track_plot.data[4] == session.tracker_params.min_correlation)
+    assert np.all(ui.track_plot.data[4] == session.info.min_correlation)
     assert wait_for(lambda: np.nanmax(ui.loop_plot.data[2]) > 0.05, 5)  # speed commanded
     page.get_by_text("Plots", exact=True).click()
     page.get_by_text("control loop", exact=True).wait_for(timeout=10_000)

@@ -20,6 +20,7 @@ from tests.browser.gestures import (
     screen_of_point,
     wait_for,
 )
+from tests.sessions import as_controller
 
 pytestmark = pytest.mark.browser
 
@@ -65,8 +66,8 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     # a small window: software WebGL fills a 3D scene's large ground planes slowly, and
     # every Playwright action waits on the page's frames
     page, client = open_page(ui, viewport=(960, 1000))
-    assert wait_for(lambda: ui.gate.is_controller(client.client_id), 10)
-    session.inbox.put(SetMode("map"))
+    assert wait_for(lambda: session.control.is_controller(ui.operator(client)), 10)
+    session.post(as_controller(session, SetMode("map")))
     assert wait_for(lambda: session.mode == "map" and ui._nav is not None, 10)
     assert wait_for(lambda: ui._nav.occupancy is not None, 10)
     close_notifications(page)
@@ -83,8 +84,10 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     pose = ui._nav.pose
     goal = _ahead(pose, 4.0, 1.0)
     hand_click(page, *_screen(ui, client, page, goal))
-    assert wait_for(lambda: session.map_mode.goal_xy_m is not None, 10), session.notices_since(0)
-    assert np.hypot(*(session.map_mode.goal_xy_m - goal)) < 0.05
+    assert wait_for(lambda: session.modes["map"].goal_xy_m is not None, 10), session.notices_since(
+        0
+    )
+    assert np.hypot(*(session.modes["map"].goal_xy_m - goal)) < 0.05
     assert wait_for(lambda: not vehicle.sim.last_command.is_zero, 10)
     session.emergency_stop("test")  # (the E-STOP's own tests are in test_control.py)
     assert wait_for(lambda: vehicle.sim.last_command.is_zero, 2)
@@ -92,7 +95,7 @@ def test_the_3d_scene_sets_goals_orbits_paints_and_returns_to_the_board(console,
     # shift-drag paints the rectangle its corners span on the ground
     ui.paint_select.value = "keep-out"
     a, b = _ahead(pose, 3.0, -1.5), _ahead(pose, 5.0, -0.5)
-    grid = session.map_mode.grid
+    grid = session.localiser.grid
     before = int(grid.keep_out.sum())
     for _ in range(3):  # under load the page can miss a press (see drag_poster)
         page.keyboard.down("Shift")

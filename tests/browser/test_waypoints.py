@@ -16,7 +16,7 @@ def test_clicking_the_ground_adds_a_waypoint_at_the_right_place(console, page):
     vehicle, session, ui = console
     assert wait_for(lambda: ui.frames_shown > 5, 30)
     client = next(iter(ui.server.get_clients().values()))
-    assert wait_for(lambda: ui.gate.is_controller(client.client_id), 10)
+    assert wait_for(lambda: session.control.is_controller(ui.operator(client)), 10)
     close_notifications(page)
     page.get_by_role("combobox", name="Mode").click()
     page.get_by_role("option", name="waypoints").click()
@@ -30,8 +30,10 @@ def test_clicking_the_ground_adds_a_waypoint_at_the_right_place(console, page):
     px, py = ui.panorama.direction_to_pixel(az, el).reshape(2)
     sx, sy = screen_of(ui, client, pano, px, py, scene_box(page))
     page.mouse.click(sx, sy)
-    assert wait_for(lambda: len(session.waypoint_mode.waypoints) > 0, 10), session.notices_since(0)
-    wp = session.waypoint_mode.waypoints[0]
+    assert wait_for(lambda: len(session.modes["waypoints"].waypoints) > 0, 10), (
+        session.notices_since(0)
+    )
+    wp = session.modes["waypoints"].waypoints[0]
     # one panorama pixel is about 0.09 m of ground at 3 m: the click lands within it
     assert np.hypot(*(wp.clicked_xy_m - target)) < 0.1
     # the same pixel through the session's own back-projection (no browser in between)

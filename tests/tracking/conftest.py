@@ -1,6 +1,6 @@
 import pytest
 
-from tests.conftest import SOAK_TEST
+from tests.soak_run import SOAK_TEST
 
 
 @pytest.fixture(scope="package", autouse=True)

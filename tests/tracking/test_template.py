@@ -204,7 +204,7 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
     from app.session.intents import Designate
     from app.session.session import Session
     from drivers import open_vehicle
-    from tests.conftest import poster_designation
+    from tests.sessions import poster_designation
 
     with open_vehicle("sim://skid-steer") as v:
         session = Session(v, v.camera, speed_limit_m_s=0.0)  # stays put
@@ -218,7 +218,7 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
         assert RECOVERING in seen and WIDE_SEARCH in seen and seen[-1] == TRACKING
         centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
         az, el, _ = v.sim.direction_of(centre)
-        t = session.track
+        t = session.modes["servo"].track
         assert (
             abs(math.degrees(t.azimuth_rad - az)) < 1.0
             and abs(math.degrees(t.elevation_rad - el)) < 1.0
