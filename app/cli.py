@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_the_end(stop: threading.Event, alive) -> None:
+def wait_for_the_end(stop: threading.Event, alive) -> None:
     """Block until Ctrl-C, SIGTERM or alive() turning false; stop is set on return."""
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
@@ -157,7 +157,7 @@ def serve_session(session, ui, banner_lines: list[str]) -> None:
     ui.start()
     for line in banner_lines:
         print(line, flush=True)
-    _wait_for_the_end(stop, loop.is_alive)
+    wait_for_the_end(stop, loop.is_alive)
     session.emergency_stop("shutdown")
     loop.join()  # the loop ends after its cycle: never close the vehicle under it
     ui.stop()
@@ -168,7 +168,7 @@ def serve_room(room, banner: str) -> None:
     Ctrl-C or SIGTERM, then stop it."""
     room.start()
     print(f"{banner} — open {room.url}", flush=True)
-    _wait_for_the_end(threading.Event(), lambda: True)
+    wait_for_the_end(threading.Event(), lambda: True)
     room.stop()
 
 
@@ -177,12 +177,15 @@ SUBCOMMANDS = {
     "replay": "app.recording.replay",
     "pose": "app.pose.cli",
     "monitor": "app.monitor.cli",
+    "agent": "app.fleet.agent",
+    "console": "app.fleet.console",
 }
 
 
 def main(argv: list[str] | None = None) -> int:
-    """omniteleop [run] | replay | pose | monitor ...: the console on a vehicle (run, the
-    default), a recorded session again, the pose room, the monitor room."""
+    """omniteleop [run] | replay | pose | monitor | agent | console ...: the console on a
+    vehicle (run, the default), a recorded session again, the pose room, the monitor
+    room, a vehicle's agent in a fleet, a fleet's console."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] and argv[0] in SUBCOMMANDS:

@@ -483,6 +483,9 @@ class OperatorUI:
         self.raw_image.visible = bool(self.raw_toggle.value)
         self.operators.draw_roles(snap.control)
         lines = status_lines(snap, self.info, self._frame_rate(snap))
+        link = self.link.status_line()
+        if link:
+            lines.append(link)
         t = snap.telemetry
         if t is not None:
             new = [f for f in t.faults if f not in self._faults_shown]

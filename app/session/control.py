@@ -97,11 +97,16 @@ class ControlGate:
                 return True
             return False
 
-    def beat(self, operator: str) -> None:
-        """The controlling page answered its heartbeat."""
+    def beat(self, operator: str, seen_s: float | None = None) -> None:
+        """The controlling page answered its heartbeat; `seen_s` (this gate's clock): the
+        time of the newest state the operator had seen, when known (a remote console),
+        so that a late beat counts for no more than its age."""
         with self._lock:
             if self._controller == operator:
-                self._last_beat = self._clock()
+                now = self._clock()
+                fresh = seen_s is None or not math.isfinite(seen_s)
+                t = now if fresh else min(now, float(seen_s))
+                self._last_beat = max(self._last_beat, t)
 
     # ------------------------------------------------------------- questions
     @property

@@ -127,9 +127,12 @@ class ReleaseControl:
 
 @dataclass(frozen=True)
 class Heartbeat:
-    """The controlling operator's page answered: the deadman is fed."""
+    """The controlling operator's page answered: the deadman is fed. Over the fleet,
+    `seen_s` is the session's own clock in the newest state the operator had seen: the
+    deadman then counts from there, so a late heartbeat feeds it no more than its age."""
 
     operator: str
+    seen_s: float | None = None
 
 
 CONTROL_INTENTS = (TakeControl, ReleaseControl, Heartbeat)

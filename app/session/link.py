@@ -45,6 +45,10 @@ class SessionLink(Protocol):
         """The raw camera image of a snapshot, when the link has it."""
         ...
 
+    def status_line(self) -> str | None:
+        """The link's own health for the operator (None in one process)."""
+        ...
+
 
 class LocalLink:
     """A session in this process."""
@@ -90,3 +94,6 @@ class LocalLink:
 
     def raw(self, snap: Snapshot) -> np.ndarray | None:
         return snap.frame.image
+
+    def status_line(self) -> str | None:
+        return None

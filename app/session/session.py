@@ -128,9 +128,11 @@ class Session:
         self.sent: list[tuple[float, VelocityCommand]] = []  # (stamp, command), bounded
         # flight commands wait for the autopilot's answer (seconds): never in the loop
         self._flight = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flight")
-        # a SessionRecorder (app/recording/recorder.py) or None: it is handed each cycle's
-        # snapshot and each intent, and queues them; it never blocks the loop
+        # a SessionRecorder (app/recording/recorder.py) or None, and other readers (the
+        # fleet's agent): each is handed every cycle's snapshot and every intent, and only
+        # queues them; none may block the loop
         self.recorder = None
+        self.readers: list = []
 
     @property
     def estopped(self) -> bool:
@@ -257,6 +259,8 @@ class Session:
             self._snapshot = snap
         if self.recorder is not None:
             self.recorder.record_cycle(snap)
+        for reader in self.readers:
+            reader.record_cycle(snap)
         return snap
 
     def seen_at(self, stamp_s: float) -> tuple[Pose, Frame] | None:
@@ -324,7 +328,7 @@ class Session:
             return  # no gate: whoever runs the session is the operator
         op = intent.operator
         if isinstance(intent, Heartbeat):
-            gate.beat(op)
+            gate.beat(op, intent.seen_s)
         elif isinstance(intent, ReleaseControl):
             if gate.release(op):
                 self.stop_driving("the controlling page closed")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import replace
@@ -155,7 +156,10 @@ def open_sim(
     seed: int | str = 0,
     camera: str = "omni",
     slip: float | str = 0.0,
+    rate_hz: float | str | None = None,
 ) -> SimVehicle:
+    """sim://<body>?scenario=NAME&realtime=1&seed=N&camera=omni|forward&slip=S&rate_hz=R
+    (rate_hz: the camera's frames per second, the scenario's own by default)."""
     if kind not in SIM_BODIES:
         raise VehicleNotAvailableError(
             f"sim://{kind}: unknown simulated vehicle (available: "
@@ -173,4 +177,13 @@ def open_sim(
         raise ConfigError(f"sim://{kind}: command_timeout_s must be in (0, 5] s, got {timeout}")
     if not math.isfinite(slip_f) or not 0 <= slip_f <= 0.5:
         raise ConfigError(f"sim://{kind}: slip must be in [0, 0.5], got {slip_f}")
-    return SimVehicle(scenario, rt, timeout, seed_i, body=kind, camera=str(camera), slip=slip_f)
+    sc = load_scenario(scenario)
+    if rate_hz is not None:
+        try:
+            rate = float(rate_hz)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"sim://{kind}: bad option: {exc}") from exc
+        if not math.isfinite(rate) or not 0 < rate <= 120:
+            raise ConfigError(f"sim://{kind}: rate_hz must be in (0, 120], got {rate}")
+        sc = dataclasses.replace(sc, rate_hz=rate)
+    return SimVehicle(sc, rt, timeout, seed_i, body=kind, camera=str(camera), slip=slip_f)

@@ -1,0 +1,190 @@
+"""The fleet console: the operator's page for every vehicle it finds over Zenoh.
+
+    omniteleop console (--zenoh-connect EP | --zenoh-listen EP) [--host H] [--port P]
+
+Vehicles are found by their agents' liveliness tokens (omniteleop/v1/vehicles/*/alive).
+Each gets the same page as `omniteleop run` (app/console/page.py) over a RemoteLink, on
+a port of its own; an index page on --port lists them with where to open them. Each
+vehicle's link and page live on their own threads: losing one vehicle never blocks the
+others (its page says "link lost" and keeps the last state; a vehicle that comes back
+is picked up again by the same link).
+"""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+import sys
+import threading
+from dataclasses import dataclass
+
+import zenoh
+
+from app.console.page import OperatorUI
+from app.fleet import keys
+from app.fleet.remote import RemoteLink, VehicleUnreachable
+from app.fleet.zconfig import endpoint, fleet_config
+from app.web.page import Page
+from tracking.errors import OmniteleopError
+
+
+@dataclass
+class VehicleEntry:
+    link: RemoteLink
+    ui: OperatorUI
+    alive: bool = True
+
+
+class FleetConsole:
+    """Pages for every vehicle found on a Zenoh session (see the module's docstring)."""
+
+    def __init__(
+        self,
+        z: zenoh.Session,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        name: str | None = None,
+        rate_hz: float = 10.0,
+    ) -> None:
+        self.z, self.host, self.port, self.rate_hz = z, host, port, rate_hz
+        self.name = name or f"console-{secrets.token_hex(3)}"
+        self.vehicles: dict[str, VehicleEntry] = {}
+        self.failed: dict[str, str] = {}  # vehicle -> why its page could not be made
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.page = Page("fleet console", host, port, loopback_only=False)
+        self.url = self.page.url
+        self.index = self.page.server.gui.add_markdown("Looking for vehicles…")
+        self._watch = z.liveliness().declare_subscriber(
+            f"{keys.PREFIX}/*/alive", self._on_alive, history=True
+        )
+        self._drawer = threading.Thread(target=self._draw_loop, name="fleet-index", daemon=True)
+        self._drawer.start()
+
+    def _on_alive(self, sample) -> None:
+        vid = keys.vehicle_of(str(sample.key_expr))
+        if vid is None:
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self._lock:
+                entry = self.vehicles.get(vid)
+                if entry is not None:
+                    entry.alive = False
+            return
+        with self._lock:
+            entry = self.vehicles.get(vid)
+            if entry is not None:
+                entry.alive = True
+                return
+        # asking the agent for its info takes a round trip: not on Zenoh's thread
+        threading.Thread(
+            target=self._add, args=(vid,), name=f"fleet-add-{vid}", daemon=True
+        ).start()
+
+    def _add(self, vid: str) -> None:
+        try:
+            keys.check_id(vid)
+            link = RemoteLink(self.z, vid, console=self.name)
+        except (ValueError, VehicleUnreachable, OmniteleopError) as exc:
+            with self._lock:
+                self.failed[vid] = str(exc)
+            return
+        with self._lock:
+            if vid in self.vehicles or self._stop.is_set():
+                link.close()
+                return
+            port = 0 if self.port == 0 else self.port + 1 + len(self.vehicles)
+        try:
+            ui = OperatorUI(link, self.host, port, self.rate_hz, console=self.name)
+        except OmniteleopError as exc:
+            link.close()
+            with self._lock:
+                self.failed[vid] = str(exc)
+            return
+        ui.start()
+        with self._lock:
+            self.vehicles[vid] = VehicleEntry(link, ui)
+        print(f"omniteleop console: {vid} — open {ui.url}", flush=True)
+
+    def wait_for(self, vehicle_id: str, timeout_s: float = 20.0) -> VehicleEntry | None:
+        """The entry of a vehicle once its page is up (None after timeout_s)."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                entry = self.vehicles.get(vehicle_id)
+            if entry is not None:
+                return entry
+            time.sleep(0.05)
+        return None
+
+    def _draw_loop(self) -> None:
+        while not self._stop.wait(1.0):
+            with self._lock:
+                items = sorted(self.vehicles.items())
+                failed = dict(self.failed)
+            lines = [f"**{self.name}** · {len(items)} vehicle(s)", ""]
+            for vid, e in items:
+                snap = e.link.snapshot()
+                what = "—"
+                if snap is not None:
+                    what = f"{snap.mode} · {snap.mode_status} · owner {snap.control.owner or '—'}"
+                state = "alive" if e.alive else "**gone**"
+                lines.append(f"- [{vid}]({e.ui.url}) ({state}): {what}")
+            for vid, why in sorted(failed.items()):
+                lines.append(f"- {vid}: no page ({why})")
+            self.index.content = "\n".join(lines)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._watch.undeclare()
+        with self._lock:
+            entries = list(self.vehicles.values())
+        for e in entries:
+            e.ui.stop()
+            e.link.close()
+        self._drawer.join(timeout=2.0)
+        self.page.stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="omniteleop console", description=__doc__.split("\n")[0])
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--zenoh-connect", metavar="ENDPOINT", help="e.g. tcp/robot.local:7447")
+    g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="agents connect here instead")
+    p.add_argument("--host", default="127.0.0.1", help="address the pages bind (%(default)s)")
+    p.add_argument("--port", type=int, default=8080, help="the index page; vehicles from +1")
+    p.add_argument("--name", default=None, help="this console's name (operators are name/page-N)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from app.cli import wait_for_the_end
+
+    args = build_parser().parse_args(argv)
+    try:
+        listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
+        connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
+        conf = fleet_config(listen, connect)
+    except ValueError as exc:
+        print(f"omniteleop console: error: {exc}", file=sys.stderr)
+        return 2
+    z = zenoh.open(conf)
+    console = None
+    try:
+        console = FleetConsole(z, args.host, args.port, args.name)
+        print(f"omniteleop console: {console.name} — open {console.url}", flush=True)
+        wait_for_the_end(threading.Event(), lambda: True)
+    except OmniteleopError as exc:
+        print(f"omniteleop console: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if console is not None:
+            console.close()
+        z.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

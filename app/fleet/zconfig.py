@@ -1,0 +1,45 @@
+"""Zenoh configurations for the fleet: an agent listens (or connects to a router), a
+console connects; multicast scouting off (explicit endpoints only), a short lease so that
+a vanished peer is noticed in about a second, quick reconnection, no shared memory (the
+robot and the console are different machines: loopback tests must go through the link).
+Facts behind each setting: shared/notes/zenoh-fleet.md and the README's fleet section."""
+
+from __future__ import annotations
+
+import json
+
+import zenoh
+
+LEASE_MS = 1000  # a dead link is declared after about this (both sides must set it)
+
+
+def fleet_config(listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
+    """A peer that listens on `listen`, or a client of `connect` (tcp/HOST:PORT, tls/...)."""
+    if bool(listen) == bool(connect):
+        raise ValueError("give Zenoh endpoints to listen on, or to connect to (one of the two)")
+    c = zenoh.Config()
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    c.insert_json5("transport/shared_memory/enabled", "false")
+    if listen:
+        c.insert_json5("mode", '"peer"')
+        c.insert_json5("listen/endpoints", json.dumps(listen))
+    else:
+        c.insert_json5("mode", '"client"')
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+        c.insert_json5("connect/timeout_ms", "-1")  # open() waits for the agent
+        c.insert_json5(
+            "connect/retry", "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
+        )
+    return c
+
+
+def endpoint(text: str) -> str:
+    """An endpoint as Zenoh spells it: tcp/127.0.0.1:7447 (HOST:PORT alone means tcp)."""
+    t = text.strip()
+    if "/" not in t:
+        t = "tcp/" + t
+    proto, _, rest = t.partition("/")
+    if proto not in ("tcp", "udp", "tls", "quic", "ws") or ":" not in rest:
+        raise ValueError(f"Zenoh endpoint {text!r}: expected e.g. tcp/127.0.0.1:7447")
+    return t
