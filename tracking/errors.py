@@ -22,6 +22,8 @@ drivers/errors.py, the app's two beside what raises them.
      |    +-- TrackingError                   a template that cannot be tracked
      +-- IntentRefused                        a mode will not act on an operator's intent
      |                                          (app/modes/base.py)
+     +-- VehicleUnreachable (TimeoutError)    no fleet agent answered for a vehicle
+     |                                          (app/fleet/remote.py)
      +-- CameraError (OSError)                a camera could not be opened or went silent
      |                                          (drivers/errors.py)
      +-- VehicleError                         talking to a vehicle went wrong (drivers/errors.py)
