@@ -12,6 +12,9 @@ import time
 from collections.abc import Callable
 
 
+LATE_WINDOW = 32  # packets: a number this far behind the newest is late, not a reboot
+
+
 class LinkMonitor:
     def __init__(self, timeout_s: float, clock: Callable[[], float] = time.monotonic) -> None:
         self.timeout_s = timeout_s
@@ -23,22 +26,32 @@ class LinkMonitor:
         self.losses = 0
         self.received = 0
         self.missed = 0  # packets missing from sequence-number gaps
+        self.late = 0  # repeated or late packets (ignored)
         self._last_seq: dict[object, int] = {}
 
-    def heard(self, source: object = None, seq: int | None = None, modulo: int = 256) -> None:
-        """Something valid arrived; seq (if the protocol numbers packets) counts gaps."""
+    def heard(self, source: object = None, seq: int | None = None, modulo: int = 256) -> bool:
+        """Something valid arrived; seq (if the protocol numbers packets) counts gaps.
+
+        Returns False for a packet that is a repeat or a late one: its number at most
+        LATE_WINDOW behind the newest of its source (a replay, a duplicate, one overtaken
+        on the way). It is counted, but neither refreshes the link nor should be acted
+        on. A larger step back is a reboot: the numbering starts again from it."""
         with self._lock:
             self._check_locked()
-            self._last_heard = self._clock()
-            self._ever = True
-            self.received += 1
             if seq is not None:
                 last = self._last_seq.get(source)
+                if last is not None and (last - seq) % modulo <= LATE_WINDOW:
+                    self.late += 1
+                    return False
                 if last is not None:
                     gap = (seq - last - 1) % modulo
                     if gap < modulo // 2:  # a big jump back is a reboot or reorder, not loss
                         self.missed += gap
                 self._last_seq[source] = seq
+            self._last_heard = self._clock()
+            self._ever = True
+            self.received += 1
+            return True
 
     def _check_locked(self) -> None:
         if self._ever and self._clock() - self._last_heard > self.timeout_s:

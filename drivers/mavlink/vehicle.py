@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import threading
 import time
 from collections import Counter, deque
@@ -116,6 +117,7 @@ class MavlinkQuadrotor(Vehicle):
             )
         except Exception as exc:  # pymavlink raises OSError, socket errors, ValueError...
             raise VehicleConnectionError(f"{self.kind}: cannot open: {exc}") from exc
+        self._udp = isinstance(self.conn, mavutil.mavudp)  # datagrams: parsed one by one
         if not self.conn.mavlink20():
             self.conn.close()
             raise VehicleConnectionError("pymavlink was loaded for MAVLink 1: set MAVLINK20=1")
@@ -203,12 +205,37 @@ class MavlinkQuadrotor(Vehicle):
     def _read_loop(self) -> None:
         while not self._stop.is_set():
             try:
+                if self._udp:
+                    for msg in self._datagram_messages():
+                        self._on_message(msg)
+                    continue
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
                 if msg is not None:
                     self._on_message(msg)
             except Exception:  # a broken packet, a dropped socket: counted; the watch decides
                 self.counters["receive_errors"] += 1
                 time.sleep(0.01)
+
+    def _datagram_messages(self) -> list:
+        """The messages of one UDP datagram, parsed on its own. A datagram holds whole
+        messages: parsed as one byte stream (pymavlink's way), a junk datagram's stray
+        start byte and length would swallow the valid packets of the next ones, and noise
+        alone could starve the heartbeat watch. What a datagram leaves unparsed is
+        dropped with it (counted)."""
+        if not select.select([self.conn.port], [], [], 0.05)[0]:
+            return []
+        data = self.conn.recv()  # one datagram; udpin learns where the vehicle is
+        if not data:
+            return []
+        mav = self.conn.mav
+        _reset_parser(mav)
+        msgs = mav.parse_buffer(data) or []
+        if mav.buf_len():
+            self.counters["truncated_packets"] += 1
+        _reset_parser(mav)
+        for m in msgs:
+            self.conn.post_message(m)  # pymavlink's own bookkeeping, as recv_match does
+        return msgs
 
     def start_tlog(self, path) -> None:
         """Log every packet received and sent to a .tlog at path (drivers/tlog.py)."""
@@ -240,7 +267,9 @@ class MavlinkQuadrotor(Vehicle):
         if src[0] != self.target_system:
             self.counters["other_systems"] += 1
             return
-        self.packets.heard(src, msg.get_seq())
+        if not self.packets.heard(src, msg.get_seq()):
+            self.counters["late_packets"] += 1  # replayed, repeated or overtaken: not news
+            return
         if kind == "HEARTBEAT":
             if src[1] != self.target_component:
                 return  # a camera or gimbal of the same system
@@ -580,6 +609,14 @@ class MavlinkQuadrotor(Vehicle):
         self._rx.join(timeout=1.0)
         self.stop_tlog()
         self._close_conn()
+
+
+def _reset_parser(mav) -> None:
+    """Empty pymavlink's parser (MAVLink object): the next bytes start a new packet."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
 
 
 def open_mavlink(where: str, autopilot: str = "ardupilot", **options) -> MavlinkQuadrotor:
