@@ -11,7 +11,6 @@ import threading
 import time
 from collections.abc import Callable
 
-
 LATE_WINDOW = 32  # packets: a number this far behind the newest is late, not a reboot
 
 

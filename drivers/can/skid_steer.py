@@ -135,6 +135,7 @@ class CanSkidSteer(Vehicle):
         self._clock = clock
         self.monitor = LinkMonitor(feedback_timeout_s, clock)
         self.counters: Counter[str] = Counter()
+        self._bus_offs_cleared = 0  # bus-off error frames seen up to the last resume
         self.link = CanLink(bus, self._on_frame, name=f"can-{profile.name}")
         try:
             for f in profile.startup_frames():
@@ -167,9 +168,15 @@ class CanSkidSteer(Vehicle):
             self.monitor.heard()
         return known
 
+    def bus_off_latched(self) -> bool:
+        """The controller reported it left the bus (bus-off) since the last resume: frames
+        may have been lost both ways, so nothing moves until the operator resumes."""
+        return self.link.counters["bus_off"] > self._bus_offs_cleared
+
     def _emit(self, cmd: VelocityCommand) -> None:
-        if not cmd.is_zero and not (
-            self.monitor.ok_to_move() and self.profile.ready_to_move(self._clock())
+        if not cmd.is_zero and (
+            self.bus_off_latched()
+            or not (self.monitor.ok_to_move() and self.profile.ready_to_move(self._clock()))
         ):
             self.counters["held_no_feedback"] += 1
             cmd = STOP
@@ -191,6 +198,8 @@ class CanSkidSteer(Vehicle):
             faults.append(f"no feedback from the base for {self.monitor.age_s():.1f} s")
         elif self.monitor.lost_latched:
             faults.append("feedback was lost: resume to drive again")
+        if self.bus_off_latched():
+            faults.append("CAN bus off (the controller left the bus): resume to drive again")
         counters = Counter(dict(self.link.counters))  # copies: other threads add keys
         counters.update(dict(self.profile.counters))
         counters.update(dict(self.counters))
@@ -214,6 +223,8 @@ class CanSkidSteer(Vehicle):
 
     def clear_faults(self) -> None:
         self.monitor.clear()
+        if self.monitor.up():  # the bus carries the base's frames again
+            self._bus_offs_cleared = self.link.counters["bus_off"]
         for f in self.profile.clear_fault_frames():
             try:
                 self.link.send(*f)

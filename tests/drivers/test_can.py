@@ -135,12 +135,33 @@ def test_agilex_unknown_and_malformed_frames_are_counted_not_fatal(agilex):
     vehicle, peer = agilex
     for arb, data in [(0x7FF, b"\x01"), (0x221, b"\x00\x01"), (0x123, bytes(8)), (0x241, bytes(8))]:
         peer.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
-    peer.bus.send(can.Message(is_error_frame=True, arbitration_id=0x40, data=bytes(8)))
+    # an error frame (controller problems, not bus-off) is counted; the drive goes on
+    peer.bus.send(can.Message(is_error_frame=True, arbitration_id=0x04, data=bytes(8)))
     assert wait_for(lambda: vehicle.telemetry().counters.get("error_frames", 0) == 1, 1.0)
     c = vehicle.telemetry().counters
-    assert c["unknown_ids"] == 2 and c["undecodable_frames"] == 1 and c["bus_off"] == 1
+    assert c["unknown_ids"] == 2 and c["undecodable_frames"] == 1 and c.get("bus_off", 0) == 0
     drive_for(vehicle, VelocityCommand(0.3), 0.5)
     assert vehicle.telemetry().forward_m_s == pytest.approx(0.3, abs=0.01)
+
+
+def test_agilex_bus_off_stops_the_drive_until_resumed(agilex):
+    """A bus-off error frame: the controller left the bus, frames may be lost both ways.
+    The driver zeroes what it sends at once and stays stopped after the bus recovers,
+    until the operator's deliberate resume."""
+    vehicle, peer = agilex
+    drive_for(vehicle, VelocityCommand(0.4), 0.3)
+    assert struct.unpack(">h", peer.frames(0x111)[-1][:2])[0] == 400
+    peer.bus.send(can.Message(is_error_frame=True, arbitration_id=0x40, data=bytes(8)))
+    assert wait_for(lambda: vehicle.telemetry().counters.get("bus_off", 0) >= 1, 1.0)
+    drive_for(vehicle, VelocityCommand(0.4), 0.2)
+    assert peer.frames(0x111)[-1] == bytes(8)
+    assert any("bus off" in f for f in vehicle.telemetry().faults)
+    drive_for(vehicle, VelocityCommand(0.4), 0.5)  # the base answers all along: still stopped
+    assert peer.frames(0x111)[-1] == bytes(8)
+    vehicle.clear_faults()
+    drive_for(vehicle, VelocityCommand(0.4), 0.3)
+    assert struct.unpack(">h", peer.frames(0x111)[-1][:2])[0] == 400
+    assert not any("bus off" in f for f in vehicle.telemetry().faults)
 
 
 def test_agilex_silent_base_stops_the_driver_and_latches_until_cleared(agilex):
