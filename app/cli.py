@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="watching needs the session token too: a page without it gets a form asking"
         " for it, and nothing of the vehicle",
     )
+    p.add_argument("--tls-cert", metavar="PEM", default=None, help="serve the page over HTTPS")
+    p.add_argument("--tls-key", metavar="PEM", default=None, help="the certificate's key")
     p.add_argument(
         "--record",
         metavar="FILE.mcap",
@@ -73,6 +75,23 @@ def open_camera(spec: str):
     from drivers.cameras.sequence import SequenceCamera
 
     return SequenceCamera(spec, realtime=True)
+
+
+def tls_from_args(args):
+    """The TLS context of --tls-cert and --tls-key, None without them; an error for one
+    alone or files that do not load."""
+    if args.tls_cert is None and args.tls_key is None:
+        return None
+    if args.tls_cert is None or args.tls_key is None:
+        raise OmniteleopError("--tls-cert and --tls-key go together")
+    import ssl
+
+    from app.web.token_door import tls_context
+
+    try:
+        return tls_context(args.tls_cert, args.tls_key)
+    except (OSError, ssl.SSLError) as exc:
+        raise OmniteleopError(f"cannot load the TLS certificate or key: {exc}") from exc
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
         )
         link = LocalLink(session)
         door = gate.token if args.watch_token else None
-        ui = OperatorUI(link, host=args.host, port=args.port, door_token=door)
+        ui = OperatorUI(
+            link, host=args.host, port=args.port, door_token=door, tls=tls_from_args(args)
+        )
         if args.record:
             from app.recording.recorder import SessionRecorder
 

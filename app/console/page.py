@@ -97,7 +97,8 @@ def _corner_rays(event) -> list[tuple[np.ndarray, np.ndarray]]:
 class OperatorUI:
     """Serves the page and draws the session's snapshots at its own rate.
 
-    `door_token`: watching needs that token too (the front door, app/web/token_door.py).
+    The page is served through the front door (app/web/token_door.py); `door_token`:
+    watching needs that token too; `tls`: an ssl.SSLContext, the page is HTTPS.
     """
 
     def __init__(
@@ -108,6 +109,7 @@ class OperatorUI:
         rate_hz: float = 10.0,
         door_token: str | None = None,
         console: str = "console",
+        tls=None,
     ) -> None:
         self.link = link
         if not link.gated:
@@ -120,7 +122,9 @@ class OperatorUI:
         self.layout = Layout.make(
             self.panorama.width, self.panorama.height, DEFAULT_VIEW.width, DEFAULT_VIEW.height
         )
-        self.page = Page("omniteleop", host, port, loopback_only=False, door_token=door_token)
+        self.page = Page(
+            "omniteleop", host, port, loopback_only=False, door=True, door_token=door_token, tls=tls
+        )
         self.server, self.url, self.door = self.page.server, self.page.url, self.page.door
         self.operators = Operators(self.page, link, console)
         self._stop = threading.Event()

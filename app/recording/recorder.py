@@ -367,4 +367,4 @@ class SessionRecorder:
             )
 
     def _write_intent(self, wall_s: float, stamp_s: float, intent) -> None:
-        self._add("/intent", wall_s, stamp_s, intent_to_dict(intent))
+        self._add("/intent", wall_s, stamp_s, intent_to_dict(intent, redact_token=True))

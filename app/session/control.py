@@ -12,6 +12,7 @@ session's snapshots.
 from __future__ import annotations
 
 import hmac
+import logging
 import math
 import secrets
 import threading
@@ -20,6 +21,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 DEFAULT_DEADMAN_S = 0.5
+MAX_WRONG = 5  # wrong control tokens from one operator within WRONG_WINDOW_S: a cool-off
+MAX_WRONG_ALL = 20  # from all operators together
+WRONG_WINDOW_S = 60.0
+COOL_OFF_S = 30.0
+ALL = object()  # the key of everyone's wrong tokens
+log = logging.getLogger("omniteleop.control")
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,8 @@ class ControlGate:
         self._controller: str | None = None
         self._last_beat = -float("inf")
         self._authorised: set[str] = set()
+        self._wrong: dict[str, list[float]] = {}
+        self._cooling: dict[str, float] = {}
         self.handovers = 0
 
     @staticmethod
@@ -66,12 +75,29 @@ class ControlGate:
 
     # ------------------------------------------------------------- clients
     def authorise(self, operator: str, token: str) -> bool:
-        """Check a client's token; True when it may now take control."""
-        ok = self.token is None or hmac.compare_digest(token.strip(), self.token)
-        if ok:
-            with self._lock:
+        """Check an operator's token (in constant time); True when it may now take control.
+        Wrong tokens are logged (never the token) and rate-limited: after MAX_WRONG from
+        one operator, or MAX_WRONG_ALL from anyone, within WRONG_WINDOW_S, every attempt
+        (theirs, or everyone's) fails for COOL_OFF_S."""
+        now = self._clock()
+        with self._lock:
+            if now < max(self._cooling.get(operator, -math.inf), self._cooling.get(ALL, -math.inf)):
+                log.warning("control token from %s refused: too many wrong tokens", operator)
+                return False
+        ok = self.token is None or hmac.compare_digest(token.strip().encode(), self.token.encode())
+        with self._lock:
+            if ok:
                 self._authorised.add(operator)
-        return ok
+                return True
+            for who, limit in ((operator, MAX_WRONG), (ALL, MAX_WRONG_ALL)):
+                seen = [t for t in self._wrong.get(who, []) if t > now - WRONG_WINDOW_S]
+                seen.append(now)
+                self._wrong[who] = seen
+                if len(seen) >= limit:
+                    self._cooling[who] = now + COOL_OFF_S
+                    self._wrong[who] = []
+            log.warning("wrong control token from %s", operator)
+        return False
 
     def may_control(self, operator: str) -> bool:
         return self.token is None or operator in self._authorised

@@ -155,12 +155,15 @@ Intent = (
 INTENT_TYPES: dict[str, type] = {t.__name__: t for t in typing.get_args(Intent)}
 
 
-def intent_to_dict(intent) -> dict:
+def intent_to_dict(intent, redact_token: bool = False) -> dict:
     """{"kind": the intent's class name, "fields": its fields} with JSON values (arrays as
-    lists, non-finite floats as None)."""
+    lists, non-finite floats as None); with redact_token, a token is left out (what is
+    recorded must not hold it)."""
     fields = {}
     for f in dataclasses.fields(intent):
         v = getattr(intent, f.name)
+        if redact_token and f.name == "token" and v:
+            v = "<redacted>"
         if isinstance(v, np.ndarray):
             v = v.tolist()
         elif isinstance(v, float) and not math.isfinite(v):
