@@ -22,6 +22,16 @@ OCCUPIED_LOGODDS = 0.5  # p > 0.62
 BLOCKED = math.inf
 
 
+OUTSIDE = 2**31  # a cell index this far off stands for any point beyond reach
+
+
+def _index(v: float) -> int:
+    """floor(v) as an int, clamped to +-OUTSIDE (NaN: -OUTSIDE)."""
+    if not math.isfinite(v):
+        return OUTSIDE if v > 0 else -OUTSIDE  # NaN compares false: -OUTSIDE
+    return int(max(-OUTSIDE, min(OUTSIDE, math.floor(v))))
+
+
 @dataclass(frozen=True)
 class GridSpec:
     """Where a grid lies in the world: origin (m, the corner of cell (0, 0)), cell size
@@ -41,18 +51,22 @@ class GridSpec:
         )
 
     def cell_of(self, xy_m) -> tuple[int, int]:
-        """(row, col) of a world point; may lie outside the grid."""
+        """(row, col) of a world point; may lie outside the grid (far outside for points
+        at huge or non-finite coordinates, never an overflow)."""
         x, y = float(xy_m[0]), float(xy_m[1])
         return (
-            int(math.floor((y - self.origin_m[1]) / self.resolution_m)),
-            int(math.floor((x - self.origin_m[0]) / self.resolution_m)),
+            _index((y - self.origin_m[1]) / self.resolution_m),
+            _index((x - self.origin_m[0]) / self.resolution_m),
         )
 
     def cells_of(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(xy_m, dtype=np.float64)
+        with np.errstate(invalid="ignore", over="ignore"):
+            r = np.floor((xy[..., 1] - self.origin_m[1]) / self.resolution_m)
+            c = np.floor((xy[..., 0] - self.origin_m[0]) / self.resolution_m)
         return (
-            np.floor((xy[..., 1] - self.origin_m[1]) / self.resolution_m).astype(np.int64),
-            np.floor((xy[..., 0] - self.origin_m[0]) / self.resolution_m).astype(np.int64),
+            np.clip(np.nan_to_num(r, nan=-OUTSIDE), -OUTSIDE, OUTSIDE).astype(np.int64),
+            np.clip(np.nan_to_num(c, nan=-OUTSIDE), -OUTSIDE, OUTSIDE).astype(np.int64),
         )
 
     def centre_of(self, cell) -> np.ndarray:

@@ -214,6 +214,9 @@ class SessionRecorder:
         self.dropped = 0
         self.messages = 0
         self.error: Exception | None = None
+        # told once, from the writer's thread, when writing fails (a full disk): the
+        # session stops the vehicle; nothing more is written after
+        self.on_error = None
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
@@ -241,9 +244,15 @@ class SessionRecorder:
         self._queue.put(("stop", 0.0, None))
         self._thread.join(timeout=10)
         try:
-            self._writer.finish()
+            if self.error is None:
+                self._writer.finish()
+        except OSError as exc:  # the summary did not fit either: the chunks are kept
+            self.error = exc
         finally:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:  # what the disk would not take is lost; the rest reads back
+                pass
 
     # ------------------------------------------------------------- the writer's side
     def _run(self) -> None:
@@ -264,8 +273,21 @@ class SessionRecorder:
                     self._writer.flush()  # finishes the chunk: a crash loses at most this
                     last_flush = time.monotonic()
             except Exception as exc:  # noqa: BLE001 - a full disk must not stop the loop
-                self.error = exc
                 self.dropped += 1
+                if self.error is None:
+                    self.error = exc
+                    if self.on_error is not None:
+                        self.on_error(exc)
+                self._drain_failed()
+                return
+
+    def _drain_failed(self) -> None:
+        """After a failed write: take what keeps coming (counted as dropped) until stop."""
+        while True:
+            kind, _, _ = self._queue.get()
+            if kind == "stop":
+                return
+            self.dropped += 1
 
     def _add(self, topic: str, wall_s: float, stamp_s: float, payload: dict) -> None:
         data = json.dumps(payload, allow_nan=False).encode()

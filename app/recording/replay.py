@@ -20,7 +20,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from mcap.reader import make_reader
 
 from app.session.intents import intent_from_dict
 from drivers.base import Capabilities, Telemetry, Vehicle, VelocityCommand
@@ -44,10 +43,38 @@ class Recording:
     telemetry: list[tuple[float, dict]] = field(repr=False)
     intents: list[tuple[float, dict]] = field(repr=False)
     tracks: list[tuple[float, dict]] = field(repr=False)
+    cut_short: bool = False  # read up to a cut or a damaged record
+    bad_messages: int = 0  # messages that did not decode, left out
+
+
+def _records(f):
+    """(topic, message) and (name, metadata) of an MCAP file, read as a stream from its
+    start: a file a crash cut short (no summary, no footer) or one damaged further on
+    gives up to the first record that does not read. Returns (items, cut_short)."""
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    channels: dict[int, str] = {}
+    items: list = []
+    try:
+        for r in StreamReader(f, skip_magic=False).records:
+            if isinstance(r, Channel):
+                channels[r.id] = r.topic
+            elif isinstance(r, Message) and r.channel_id in channels:
+                items.append(("message", channels[r.channel_id], r))
+            elif isinstance(r, Metadata):
+                items.append(("metadata", r.name, r))
+    except Exception:  # noqa: BLE001 - a cut or a damaged record ends the readable part
+        return items, True
+    return items, False
 
 
 def load_recording(path: str | Path) -> Recording:
-    """Read a session recording; ReplayError with the reason if it cannot be replayed."""
+    """Read a session recording; ReplayError with the reason if it cannot be replayed.
+
+    A recording cut short by a crash (no summary) or damaged in the middle is read up to
+    its last readable record (`cut_short`); a message that does not decode is counted
+    (`bad_messages`) and left out."""
     p = Path(path)
     try:
         f = open(p, "rb")  # noqa: SIM115 - closed below
@@ -55,28 +82,34 @@ def load_recording(path: str | Path) -> Recording:
         raise ReplayError(f"cannot open {p}: {exc}") from exc
     with f:
         try:
-            reader = make_reader(f)
-            camera = None
-            for meta in reader.iter_metadata():
-                if meta.name == "omniteleop.camera":
-                    camera = camera_from_dict(json.loads(meta.metadata["camera_json"]))
-            frames, telemetry, intents, tracks = [], [], [], []
-            for _, channel, message in reader.iter_messages(log_time_order=False):
-                stamp = message.publish_time / 1e9
-                topic = channel.topic
-                if topic == "/camera/raw":
-                    d = json.loads(message.data)
-                    frames.append((d.get("stamp_s", stamp), base64.b64decode(d["data"])))
-                elif topic == "/telemetry":
-                    telemetry.append((stamp, json.loads(message.data)))
-                elif topic == "/intent":
-                    intents.append((stamp, json.loads(message.data)))
-                elif topic == "/track":
-                    tracks.append((stamp, json.loads(message.data)))
-        except ReplayError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - any reader failure: not a recording
+            items, cut = _records(f)
+        except Exception as exc:  # noqa: BLE001 - not even a stream of records
             raise ReplayError(f"{p} is not a readable MCAP recording: {exc}") from exc
+    if not items and cut:
+        raise ReplayError(f"{p} is not a readable MCAP recording")
+    camera = None
+    frames, telemetry, intents, tracks = [], [], [], []
+    bad = 0
+    for kind, name, r in items:
+        try:
+            if kind == "metadata":
+                if name == "omniteleop.camera":
+                    camera = camera_from_dict(json.loads(r.metadata["camera_json"]))
+                continue
+            stamp = r.publish_time / 1e9
+            if name == "/camera/raw":
+                d = json.loads(r.data)
+                frames.append((float(d.get("stamp_s", stamp)), base64.b64decode(d["data"])))
+            elif name == "/telemetry":
+                telemetry.append((stamp, json.loads(r.data)))
+            elif name == "/intent":
+                intents.append((stamp, json.loads(r.data)))
+            elif name == "/track":
+                tracks.append((stamp, json.loads(r.data)))
+        except (ValueError, KeyError, TypeError) as exc:
+            if kind == "metadata":
+                raise ReplayError(f"{p}: its camera model does not read: {exc}") from exc
+            bad += 1
     if camera is None:
         raise ReplayError(f"{p} holds no camera model (not recorded by omniteleop)")
     if not frames:
@@ -89,6 +122,8 @@ def load_recording(path: str | Path) -> Recording:
         sorted(telemetry, key=lambda x: x[0]),
         sorted(intents, key=lambda x: x[0]),
         sorted(tracks, key=lambda x: x[0]),
+        cut,
+        bad,
     )
 
 
@@ -105,6 +140,7 @@ class ReplayCamera(CameraSource):
         self._lock = threading.Lock()
         self._anchor: tuple[float, float] | None = None  # (wall s, stamp s)
         self._last: Frame | None = None
+        self.bad_frames = 0
 
     def __len__(self) -> int:
         return len(self.rec.stamps_s)
@@ -141,8 +177,13 @@ class ReplayCamera(CameraSource):
                         wait = self._anchor[0] + (stamp - self._anchor[1]) / self.speed - now
                     if wait <= 0:
                         png = np.frombuffer(self.rec.frames_png[self._i], np.uint8)
-                        self._last = Frame(cv2.imdecode(png, cv2.IMREAD_UNCHANGED), stamp, self._i)
+                        image = cv2.imdecode(png, cv2.IMREAD_UNCHANGED) if png.size else None
                         self._i += 1
+                        shape = (self.model.height, self.model.width)
+                        if image is None or image.shape[:2] != shape:
+                            self.bad_frames += 1  # a damaged frame: left out, counted
+                            continue
+                        self._last = Frame(image, stamp, self._i - 1)
                         return self._last
             if held is not None:
                 time.sleep(0.05)

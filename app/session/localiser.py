@@ -109,6 +109,9 @@ class Localiser:
         "keep-out" or "clear"; the number of cells painted. ConfigError without a map."""
         if self.grid is None:
             raise ConfigError("no map yet")
+        corners = np.asarray([a_m, b_m], dtype=np.float64)
+        if corners.shape != (2, 2) or not np.all(np.isfinite(corners)):
+            raise ConfigError("the painted rectangle's corners must be finite map points (m)")
         n = self.grid.paint(kind, a_m, b_m)
         self.revision += 1
         return n

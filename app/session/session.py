@@ -44,6 +44,7 @@ from app.session.localiser import Localiser, LocaliserParams
 from app.session.snapshot import NavView, Notice, SessionInfo, Snapshot
 from drivers.base import FLIGHT_COMMANDS, STOP, Vehicle, VelocityCommand
 from drivers.cameras import CameraSource, Frame
+from drivers.errors import CameraError
 from tracking.errors import ConfigError
 from tracking.frames import Pose
 from tracking.template import TrackerParams
@@ -131,8 +132,27 @@ class Session:
         # a SessionRecorder (app/recording/recorder.py) or None, and other readers (the
         # fleet's agent): each is handed every cycle's snapshot and every intent, and only
         # queues them; none may block the loop
-        self.recorder = None
+        self._recorder = None
         self.readers: list = []
+        self.camera_faults = 0
+
+    @property
+    def recorder(self):
+        return self._recorder
+
+    @recorder.setter
+    def recorder(self, rec) -> None:
+        """A recorder that fails to write (a full disk) stops the vehicle: the operator
+        resumes once they know the session is no longer recorded."""
+        self._recorder = rec
+        if rec is not None:
+            rec.on_error = lambda exc: self.fault(f"recording stopped: {exc}")
+
+    def fault(self, text: str) -> None:
+        """Something the session cannot go on without: the E-stop latches (safe from any
+        thread), the operator is told; Resume, deliberately, clears it."""
+        self.emergency_stop(text)
+        self.notice(f"E-STOP: {text} (resume to drive again)")
 
     @property
     def estopped(self) -> bool:
@@ -175,7 +195,7 @@ class Session:
         t0 = time.perf_counter()
         try:
             frame = self.camera.read()
-        except StopIteration:
+        except (StopIteration, CameraError):
             self.vehicle.stop()
             raise
         t_frame = time.perf_counter()
@@ -277,7 +297,15 @@ class Session:
         """
         try:
             while not stop.is_set():
-                self.step()
+                try:
+                    self.step()
+                except CameraError as exc:
+                    # no picture, no driving: stopped and latched; the camera is read
+                    # again (a live source reopens itself), Resume drives again
+                    self.camera_faults += 1
+                    if not self.estopped:
+                        self.fault(f"camera lost: {exc}")
+                    stop.wait(0.2)
         except StopIteration:
             pass
         except Exception as exc:  # kept for the caller (the CLI exits non-zero)

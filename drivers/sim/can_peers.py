@@ -91,13 +91,20 @@ class CanPeer:
         period = 1.0 / self.tick_hz
         last = time.monotonic()
         next_tick = last
+        gone = False  # the host's link closed: the base's own clock goes on (its timeout too)
         while not self._stop.is_set():
             try:
-                msg = self.bus.recv(timeout=max(0.0, min(period, next_tick - time.monotonic())))
+                wait = max(0.0, min(period, next_tick - time.monotonic()))
+                if gone:
+                    time.sleep(wait)
+                    msg = None
+                else:
+                    msg = self.bus.recv(timeout=wait)
             except (can.CanError, ValueError, OSError):
                 self.counters["receive_errors"] += 1
-                if self._stop.is_set() or getattr(self.bus, "closed", False):
+                if self._stop.is_set():
                     return
+                gone = gone or bool(getattr(self.bus, "closed", False))
                 continue
             now = time.monotonic()
             if msg is not None and not msg.is_error_frame:
@@ -115,7 +122,7 @@ class CanPeer:
                 last = now
                 next_tick = now + period
                 self.on_tick(now)
-                if not self.silent:
+                if not self.silent and not gone:
                     for arb, data in self.feedback(now):
                         self._send(arb, data)
 
