@@ -1,3 +1,4 @@
+# ruff: noqa: E501  (a report: its table rows are long on purpose)
 """Console benchmarks (run on demand: make bench-console). Prints a Markdown table.
 
 Glass-to-command latency: from the frame in the control loop's hands to its command
@@ -155,6 +156,10 @@ def _console_with_pages(n_pages: int, throttle_first: float = 1.0, viewport=(140
             cdp.send("Emulation.setCPUThrottlingRate", {"rate": throttle_first})
         page.goto(ui.url + "?fixedDpr=1")
         pages.append(page)
+        if i == 0:  # the first page drives: it has control before the others arrive
+            deadline = time.monotonic() + 30
+            while session.control.controller is None and time.monotonic() < deadline:
+                time.sleep(0.05)
 
     def close():
         ctx.close()
@@ -234,6 +239,66 @@ def click_to_first_command(clicks: int = 10) -> list[float]:
     return out
 
 
+# each press of a button, stamped by the page itself (epoch ms) when its pointer goes down
+STAMP_PRESSES = """() => {
+  window.__pressed = {};
+  document.addEventListener("pointerdown", (e) => {
+    const b = e.target.closest("button");
+    if (b) window.__pressed[b.innerText.trim()] = Date.now();
+  }, true);
+}"""
+
+
+def ten_watchers(n_watch: int = 10, samples: int = 10, viewport=(800, 600)):
+    """One controlling page and n_watch watching ones on this machine, a servo drive on:
+    the controller's E-STOP click to the latch, its Resume click to the release (a
+    command through the page), panorama updates per page, the loop's late cycles."""
+    v, session, ui, pages, close = _console_with_pages(1 + n_watch, viewport=viewport)
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
+    loop.start()
+    estop, resume = [], []
+    try:
+        deadline = time.monotonic() + 60
+        while len(ui.server.get_clients()) < len(pages) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        while not session.control.live() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        session.post(
+            as_controller(session, Designate(poster_designation(v.sim, "poster-astronaut")))
+        )
+        for p in pages:
+            p.evaluate(COUNT_PANORAMAS)
+        time.sleep(3.0)
+        before = [p.evaluate(COUNT_PANORAMAS) for p in pages]
+        c0, f0, t0 = session.cycles, v.sim.frame_index, time.monotonic()
+        ctrl = pages[0]
+        ctrl.evaluate(STAMP_PRESSES)  # the page's own time of each press (epoch ms)
+        for _ in range(samples):
+            for name, want, out in (
+                ("E-STOP", True, estop),
+                ("Resume (release E-STOP)", False, resume),
+            ):
+                ctrl.get_by_role("button", name=name, exact=True).click()
+                t = time.monotonic()
+                while session.estopped != want and time.monotonic() - t < 10:
+                    time.sleep(0.0005)
+                done_s = time.time()
+                pressed_ms = ctrl.evaluate(f"() => window.__pressed[{name!r}]")
+                out.append(done_s - pressed_ms / 1000.0)
+                time.sleep(0.3)
+        dt = time.monotonic() - t0
+        received = [
+            (p.evaluate(COUNT_PANORAMAS) - b) / dt for p, b in zip(pages, before, strict=True)
+        ]
+        cycles, frames = session.cycles - c0, v.sim.frame_index - f0
+        return estop, resume, received, cycles, frames, dt
+    finally:
+        stop.set()
+        loop.join(timeout=3)
+        close()
+
+
 def period_row(name, periods, lat, frames):
     a = np.asarray(periods) * 1000
     p50, p95 = np.percentile(a, [50, 95])
@@ -270,6 +335,24 @@ def main() -> int:
         print(period_row("one page", *loop_under_pages(1, 1.0)))
         print(period_row("one page, its CPU slowed 20x", *loop_under_pages(1, 20.0)))
         print(period_row("four pages, the first slowed 20x", *loop_under_pages(4, 20.0)))
+        estop, resume, received, cycles, frames, dt = ten_watchers()
+        print("\n### Ten watching pages and one controller (800 x 600 windows, one machine)\n")
+        print("| measure | p50 | p99 | max |")
+        print("|---|---|---|---|")
+        for name, xs in (
+            ("E-STOP click to the latch (ms)", estop),
+            ("Resume click to the release (ms)", resume),
+        ):
+            a = np.asarray(xs) * 1000
+            print(
+                f"| {name} | {np.percentile(a, 50):.0f} | {np.percentile(a, 99):.0f} | {a.max():.0f} |"
+            )
+        print(
+            f"\nPanorama updates received per page and second: {' / '.join(f'{r:.1f}' for r in received)}"
+        )
+        print(
+            f"The loop: {cycles} cycles for {frames} camera frames in {dt:.1f} s ({frames - cycles} frames missed)"
+        )
         print("\n### Panorama frames per second at the pages (the console draws 10 a second)\n")
         print("| pages | window | panorama updates received / s | frames rendered / s |")
         print("|---|---|---|---|")
