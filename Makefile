@@ -46,6 +46,10 @@ bench: $(VENV)/.installed-test
 bench-drivers: $(VENV)/.installed-test
 	$(PY) -m tests.bench.bench_drivers
 
+# calibration on the real photographs against cv2.omnidir, the live pipeline's cost
+bench-cameras: $(VENV)/.installed-test .venv-peers/.installed
+	$(PY) -m tests.bench.bench_calibration
+
 bench-console: $(VENV)/.installed-test system-deps
 	$(PY) -m tests.bench.bench_console
 

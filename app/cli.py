@@ -30,11 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_VEHICLE,
         help="vehicle URL (default %(default)s), e.g. sim://skid-steer?scenario=street",
     )
-    p.add_argument(
-        "--camera",
-        default=None,
-        help="camera source: a sequence folder (default: the vehicle's own camera)",
-    )
+    add_camera_arguments(p)
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
     p.add_argument("--speed-limit", type=_speed, default=0.5, help="m/s (default %(default)s)")
@@ -71,10 +67,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def open_camera(spec: str):
-    from drivers.cameras.sequence import SequenceCamera
+def add_camera_arguments(p: argparse.ArgumentParser) -> None:
+    """--camera, --calibration and --mount (the console's and the agent's)."""
+    from drivers.cameras.opener import MOUNT_HELP
 
-    return SequenceCamera(spec, realtime=True)
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="camera source: a sequence folder, a V4L2 device or index, an RTSP/HTTP stream,"
+        " a video file or an image sequence (default: the vehicle's own camera)",
+    )
+    p.add_argument(
+        "--calibration",
+        metavar="FILE",
+        default=None,
+        help="the camera's model (needed for a live source): camera.json, an OpenCV"
+        " omnidir/fisheye YAML, a Kalibr camchain (FILE#cam1 for another camera),"
+        " OCamCalib's calib_results.txt, or 'equirectangular'",
+    )
+    p.add_argument("--mount", default=None, help=MOUNT_HELP + " (default 0,0,0)")
+
+
+def open_camera(args: argparse.Namespace, vehicle):
+    """The camera --camera names (with --calibration, --mount), else the vehicle's own."""
+    if not args.camera:
+        if args.calibration or args.mount:
+            raise OmniteleopError("--calibration and --mount go with --camera")
+        return getattr(vehicle, "camera", None)
+    from drivers.cameras.opener import open_camera as open_source
+    from drivers.cameras.opener import parse_mount
+
+    return open_source(args.camera, args.calibration, parse_mount(args.mount))
 
 
 def tls_from_args(args):
@@ -105,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         url += ("&" if "?" in url else "?") + "realtime=1"
     vehicle = open_vehicle(url)
     try:
-        camera = open_camera(args.camera) if args.camera else getattr(vehicle, "camera", None)
+        camera = open_camera(args, vehicle)
         if camera is None:
             raise OmniteleopError(f"{args.vehicle} has no camera of its own: pass --camera")
         if not args.deadman > 0:
@@ -137,10 +160,12 @@ def run(args: argparse.Namespace) -> int:
                 raise OmniteleopError(f"cannot record to {args.record}: {exc}") from exc
             if hasattr(vehicle, "start_tlog"):  # a MAVLink vehicle: its packets beside it
                 vehicle.start_tlog(Path(args.record).with_suffix(".tlog"))
-        url = f"{ui.url}?token={gate.token}" if ui.door else ui.url
+        # the page's front door is always there; it asks for the token only with
+        # --watch-token, and only then does the printed URL carry it
+        url = f"{ui.url}?token={gate.token}" if door else ui.url
         lines = [f"omniteleop: {args.vehicle} — open {url}"]
         if gate.token is not None:
-            needed = "to watch and to take control" if ui.door else "to take control"
+            needed = "to watch and to take control" if door else "to take control"
             lines.append(f"omniteleop: session token (needed {needed}): {gate.token}")
         serve_session(session, ui, lines)
         if session.recorder is not None:
@@ -200,13 +225,14 @@ SUBCOMMANDS = {
     "monitor": "app.monitor.cli",
     "agent": "app.fleet.agent",
     "console": "app.fleet.console",
+    "calibrate": "app.calibrate",
 }
 
 
 def main(argv: list[str] | None = None) -> int:
-    """omniteleop [run] | replay | pose | monitor | agent | console ...: the console on a
-    vehicle (run, the default), a recorded session again, the pose room, the monitor
-    room, a vehicle's agent in a fleet, a fleet's console."""
+    """omniteleop [run] | replay | pose | monitor | agent | console | calibrate ...: the
+    console on a vehicle (run, the default), a recorded session again, the pose room, the
+    monitor room, a vehicle's agent in a fleet, a fleet's console, a camera's calibration."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] and argv[0] in SUBCOMMANDS:

@@ -179,6 +179,10 @@ def lookup_maps(camera: Camera, rays: np.ndarray) -> tuple[np.ndarray, np.ndarra
     Rays the camera does not image map far outside the image, so remap paints them black.
     """
     uv = camera.project(rays)
+    if getattr(camera, "wraps_u", False):
+        # the seam of a 360-degree frame: its last half pixel reads the edge column, not
+        # the black beyond it (at most half a pixel off, in one column)
+        uv[..., 0] = np.clip(uv[..., 0], 0.0, camera.width - 1.0)
     uv[~camera.imaged(rays)] = -1e4
     uv = np.nan_to_num(uv, nan=-1e4)
     return (

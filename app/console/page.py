@@ -535,7 +535,7 @@ class OperatorUI:
 
 
 def _rgb(image: np.ndarray) -> np.ndarray:
-    """An image as RGB (a grey camera's is converted; a copy either way, to draw on)."""
+    """A picture (grey, or OpenCV's BGR) as RGB for the page: a copy, to draw on."""
     if image.ndim == 2:
         return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
-    return image.copy()
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

@@ -219,7 +219,9 @@ class Agent:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="omniteleop agent", description=__doc__.split("\n")[0])
     p.add_argument("--vehicle", default="sim://skid-steer", help="vehicle URL (%(default)s)")
-    p.add_argument("--camera", default=None, help="a camera source (default: the vehicle's own)")
+    from app.cli import add_camera_arguments
+
+    add_camera_arguments(p)
     p.add_argument("--id", required=True, help="the vehicle's name in the fleet's keys")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="listen, e.g. tcp/0.0.0.0:7447")
@@ -268,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     z = None
     try:
-        camera = open_camera(args.camera) if args.camera else getattr(vehicle, "camera", None)
+        camera = open_camera(args, vehicle)
         if camera is None:
             raise ConfigError(f"{args.vehicle} has no camera of its own: pass --camera")
         gate = ControlGate(args.deadman, token=args.token or ControlGate.new_token())

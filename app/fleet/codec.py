@@ -394,20 +394,19 @@ def map_from_npz(payload: bytes) -> dict:
 
 
 def jpeg(image: np.ndarray, quality: int = 80) -> bytes:
-    """An image (grey or RGB) as JPEG bytes."""
-    bgr = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    """A picture (grey, or OpenCV's BGR like every picture below the page) as JPEG bytes."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise ConfigError("JPEG encoding failed")
     return buf.tobytes()
 
 
 def unjpeg(payload: bytes) -> np.ndarray:
-    """JPEG bytes as an RGB (or grey) image; ConfigError when they do not decode."""
+    """JPEG bytes as a grey or BGR picture; ConfigError when they do not decode."""
     img = cv2.imdecode(np.frombuffer(payload, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ConfigError("not a JPEG image")
-    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return img
 
 
 def envelope(intent, seen_agent_s: float | None) -> bytes:

@@ -62,11 +62,12 @@ def main(argv: list[str] | None = None) -> int:
         watch = None
         if args.camera is not None:
             from app.monitor.watch import CameraWatch
-            from drivers.cameras.video import VideoCamera
+            from drivers.cameras.opener import open_camera
             from tracking.arm.install import load_installation
 
             install = load_installation(args.install)
-            source = VideoCamera(args.camera)
+            # the installation calibrates this camera itself (a board in view)
+            source = open_camera(args.camera, need_model=False)
             watch = CameraWatch(source, install)
             if args.rate is None and not source.live:
                 args.rate = source.fps

@@ -320,10 +320,10 @@ class SessionRecorder:
         if stamp - self._last_image_s >= self.image_period_s - 1e-9:
             self._last_image_s = stamp
             if self.panorama is not None:
-                self._pano_buf = self.panorama.render(snap.frame.image, self._pano_buf)
+                self._pano_buf = self.panorama.render(snap.frame.picture, self._pano_buf)
                 self._image("/camera/panorama", wall_s, stamp, self._pano_buf, "jpeg", "panorama")
         if self.raw:  # every frame, lossless: what a replay re-tracks
-            self._image("/camera/raw", wall_s, stamp, snap.frame.image, "png", "camera", True)
+            self._image("/camera/raw", wall_s, stamp, snap.frame.picture, "png", "camera", True)
         self._add(
             "/command",
             wall_s,

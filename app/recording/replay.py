@@ -23,7 +23,7 @@ import numpy as np
 
 from app.session.intents import intent_from_dict
 from drivers.base import Capabilities, Telemetry, Vehicle, VelocityCommand
-from drivers.cameras.source import CameraSource, Frame
+from drivers.cameras.source import CameraSource, Frame, split_colour
 from tracking.cameras import camera_from_dict
 from tracking.errors import ConfigError
 from tracking.frames import Pose
@@ -180,10 +180,11 @@ class ReplayCamera(CameraSource):
                         image = cv2.imdecode(png, cv2.IMREAD_UNCHANGED) if png.size else None
                         self._i += 1
                         shape = (self.model.height, self.model.width)
-                        if image is None or image.shape[:2] != shape:
+                        split = split_colour(image)
+                        if split is None or split[0].shape != shape:
                             self.bad_frames += 1  # a damaged frame: left out, counted
                             continue
-                        self._last = Frame(image, stamp, self._i - 1)
+                        self._last = Frame(split[0], stamp, self._i - 1, split[1])
                         return self._last
             if held is not None:
                 time.sleep(0.05)

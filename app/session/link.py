@@ -89,11 +89,11 @@ class LocalLink:
 
     def pictures(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray, VirtualView]:
         view = snap.view or DEFAULT_VIEW
-        image = snap.frame.image
+        image = snap.frame.picture
         return self.panorama.render(image), self.lut(view).render(image), view
 
     def raw(self, snap: Snapshot) -> np.ndarray | None:
-        return snap.frame.image
+        return snap.frame.picture
 
     def status_line(self) -> str | None:
         return None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from drivers.cameras.source import CameraSource, Frame
+from drivers.cameras.source import CameraSource, Frame, split_colour
 from tracking.evaluation.sequence import load_sequence
 
 
@@ -29,6 +29,9 @@ class SequenceCamera(CameraSource):
             delay = self._t0 + t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        frame = Frame(self.seq.image(self._i), t, self._i)
+        split = split_colour(self.seq.raw_image(self._i))
+        if split is None:
+            raise StopIteration  # raw_image checked it is 8-bit: not reached
+        frame = Frame(split[0], t, self._i, split[1])
         self._i += 1
         return frame

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drivers.cameras.source import CameraSource, Frame
+from drivers.cameras.source import CameraSource, Frame, split_colour
 from drivers.errors import CameraError
 from tracking.errors import ConfigError
 
@@ -54,6 +54,10 @@ class VideoCamera(CameraSource):
         self._cap = cv2.VideoCapture(int(spec) if spec.isdigit() else spec)
         if not self._cap.isOpened():
             raise CameraError(f"cannot open the camera {spec}")
+        w = int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH) or 0)
+        h = int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
+        # as the capture reports it on opening (before the reader thread owns it)
+        self.frame_size: tuple[int, int] | None = (w, h) if w > 0 and h > 0 else None
         rate = fps or self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(rate) if rate and np.isfinite(rate) and rate > 0 else 15.0
         self.frames_read = 0
@@ -92,14 +96,14 @@ class VideoCamera(CameraSource):
             ok, img = self._cap.read()
             if not ok:
                 raise StopIteration
-            grey = _grey(img)
+            split = split_colour(img)
             index = self._index
             self._index += 1
-            if grey is None:
+            if split is None:
                 self.bad_frames += 1
                 continue
             self.frames_read += 1
-            return Frame(grey, index / self.fps, index)
+            return Frame(split[0], index / self.fps, index, split[1])
 
     def _grab(self) -> None:
         """The live source's reader; it alone touches the capture until close()."""
@@ -107,11 +111,11 @@ class VideoCamera(CameraSource):
         while not self._closed.is_set():
             ok, img = cap.read()
             stamp = time.monotonic()
-            grey = _grey(img) if ok else None
-            if grey is not None:
+            split = split_colour(img) if ok else None
+            if split is not None:
                 good_s = stamp
                 with self._cond:
-                    self._latest = Frame(grey, stamp, self._index)
+                    self._latest = Frame(split[0], stamp, self._index, split[1])
                     self._index += 1
                     self.frames_read += 1
                     self._cond.notify_all()
@@ -135,18 +139,3 @@ class VideoCamera(CameraSource):
             self._cond.notify_all()
         # a read blocked on a hung link returns in its own time; the thread then releases
         self._thread.join(timeout=2.0)
-
-
-def _grey(img) -> np.ndarray | None:
-    """A frame as grey (H, W) uint8, or None when it is not an image."""
-    if img is None or not isinstance(img, np.ndarray) or img.size == 0:
-        return None
-    if img.dtype != np.uint8:
-        return None
-    if img.ndim == 2:
-        return img
-    if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    if img.ndim == 3 and img.shape[2] == 1:
-        return img[:, :, 0]
-    return None

@@ -21,7 +21,13 @@ def run_app(args):
         (["--vehicle", "bogus://x"], "unknown vehicle scheme"),
         (["--vehicle", "sim://skid-steer?scenario=nope"], "scenario not found"),
         (["--vehicle", "sim://forklift"], "unknown simulated vehicle"),
-        (["--camera", "/nonexistent/sequence"], "not a sequence folder"),
+        (["--camera", "/nonexistent/sequence"], "no such sequence folder"),
+        (["--camera", "/dev/video99"], "needs --calibration"),
+        (["--calibration", "x.yaml"], "go with --camera"),
+        (
+            ["--camera", "/dev/video99", "--calibration", "equirectangular", "--mount", "1,2"],
+            "ROLL,PITCH,YAW",
+        ),
     ],
 )
 def test_bad_arguments_one_line_error(args, match):

@@ -11,8 +11,33 @@ from typing import Any
 
 import numpy as np
 
+from tracking.cameras.mounted import FORWARD_FRAME, MIRROR_FRAME, MountedCamera
+from tracking.cameras.optical import OPTICAL_MODELS
 from tracking.errors import CameraModelError
 from tracking.frames import as_pixels, as_rays, ray_to_direction, unit_rays
+
+
+class _OpticalFace:
+    """pixel_to_ray / ray_to_pixel in the optical frame (x right, y down, z along the
+    axis) of a model written in the vehicle frame, and its valid mask."""
+
+    OPTICAL_FROM_VEHICLE: np.ndarray
+
+    def pixel_to_ray(self, uv: Any) -> np.ndarray:
+        """Unit optical-frame rays (..., 3) of pixels (..., 2)."""
+        return self.lift(uv) @ self.OPTICAL_FROM_VEHICLE.T
+
+    def ray_to_pixel(self, rays: Any) -> np.ndarray:
+        """Pixels (..., 2) of optical-frame rays (..., 3); NaN for rays not imaged."""
+        r = as_rays(rays) @ self.OPTICAL_FROM_VEHICLE
+        uv = self.project(r)
+        uv[~self._in_domain(r)] = np.nan
+        return uv
+
+    def valid_mask(self) -> np.ndarray:
+        """(H, W) True where a pixel is imaged."""
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        return self.imaged(self.lift(np.stack([u, v], axis=-1)))
 
 
 def _check_fields(obj, positive: tuple[str, ...], finite: tuple[str, ...] = ("cx", "cy")) -> None:
@@ -24,12 +49,14 @@ def _check_fields(obj, positive: tuple[str, ...], finite: tuple[str, ...] = ("cx
 
 
 @dataclass(frozen=True)
-class UnifiedCamera:
+class UnifiedCamera(_OpticalFace):
     """Unified sphere model of a central catadioptric camera (xi = 1: paraboloid).
 
     A unit ray (x, y, z) lands at u = cx + gamma*y/(xi - z), v = cy - gamma*x/(xi - z).
     Only rays with elevation in [min_elevation_rad, max_elevation_rad] are imaged.
     """
+
+    OPTICAL_FROM_VEHICLE = MIRROR_FRAME
 
     xi: float = 1.0
     gamma: float = 160.0
@@ -80,9 +107,19 @@ class UnifiedCamera:
         sheet = unit_rays(as_rays(rays))[..., 2] < self.xi
         return (el >= self.min_elevation_rad) & (el <= self.max_elevation_rad) & inside & sheet
 
+    def _in_domain(self, r: np.ndarray) -> np.ndarray:
+        _, el = ray_to_direction(r)
+        sheet = unit_rays(r)[..., 2] < self.xi
+        return (el >= self.min_elevation_rad) & (el <= self.max_elevation_rad) & sheet
+
     def nominal_pixel_angle_rad(self) -> float:
         """Angle one pixel spans at the horizon (for texture level-of-detail)."""
         return 1.0 / self.gamma * (2.0 / (1.0 + self.xi))
+
+    @property
+    def radial_centre_px(self) -> tuple[float, float]:
+        """The disc's centre (straight down), about which bloom streaks are suppressed."""
+        return (self.cx, self.cy)
 
     @classmethod
     def from_dict(cls, d: dict) -> UnifiedCamera:
@@ -112,8 +149,11 @@ class UnifiedCamera:
 
 
 @dataclass(frozen=True)
-class PinholeCamera:
+class PinholeCamera(_OpticalFace):
     """Pinhole camera looking along +x of its frame; image x to the right (-y), y down (-z)."""
+
+    OPTICAL_FROM_VEHICLE = FORWARD_FRAME
+    radial_centre_px = None  # no disc
 
     fx: float
     fy: float
@@ -150,6 +190,9 @@ class PinholeCamera:
                 & (uv[..., 1] < self.height - 0.5)
             )
 
+    def _in_domain(self, r: np.ndarray) -> np.ndarray:
+        return r[..., 0] > 0
+
     def nominal_pixel_angle_rad(self) -> float:
         return 1.0 / self.fx
 
@@ -176,11 +219,13 @@ class PinholeCamera:
         }
 
 
-Camera = UnifiedCamera | PinholeCamera
+Camera = UnifiedCamera | PinholeCamera | MountedCamera
 
 
 def camera_from_dict(d: dict) -> Camera:
-    """Camera model from a camera.json dictionary; CameraModelError on anything malformed."""
+    """Camera model from a camera.json dictionary (the sequence format's unified, pinhole,
+    mei and equirectangular, and the README's other models); CameraModelError on
+    anything malformed or unknown, naming what is supported."""
     if not isinstance(d, dict):
         raise CameraModelError("camera.json must hold an object")
     model = d.get("model")
@@ -189,11 +234,16 @@ def camera_from_dict(d: dict) -> Camera:
             return UnifiedCamera.from_dict(d)
         if model == "pinhole":
             return PinholeCamera.from_dict(d)
-    except (KeyError, TypeError) as exc:
+        if model in OPTICAL_MODELS:
+            return MountedCamera.from_dict(d)
+    except (KeyError, TypeError, ValueError) as exc:
         raise CameraModelError(f"camera.json: missing or bad field {exc}") from exc
     raise CameraModelError(
-        f"camera.json: unknown model {model!r} (expected 'unified' or 'pinhole')"
+        f"camera.json: unknown model {model!r} (supported: {', '.join(CAMERA_JSON_MODELS)})"
     )
+
+
+CAMERA_JSON_MODELS = ("unified", "pinhole", *OPTICAL_MODELS)
 
 
 def pixel_ray_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray]:

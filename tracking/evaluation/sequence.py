@@ -55,17 +55,22 @@ class Sequence:
 
     def image(self, index: int) -> np.ndarray:
         """Frame `index` as grey uint8 (BGR frames are converted)."""
-        p = self.frame_paths[index]
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise SequenceError(f"{p}: not a readable image")
+        img = self.raw_image(index)
         if img.ndim == 3:
             img = cv2.cvtColor(
                 img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
             )
+        return img
+
+    def raw_image(self, index: int) -> np.ndarray:
+        """Frame `index` as stored (grey, or BGR), checked for depth and size."""
+        p = self.frame_paths[index]
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise SequenceError(f"{p}: not a readable image")
         if img.dtype != np.uint8:
             raise SequenceError(f"{p}: frames must be 8-bit, got {img.dtype}")
-        if img.shape != (self.camera.height, self.camera.width):
+        if img.shape[:2] != (self.camera.height, self.camera.width):
             raise SequenceError(
                 f"{p}: size {img.shape[::-1]} differs from camera.json "
                 f"{self.camera.width}x{self.camera.height}"

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from tracking.cameras import Camera, UnifiedCamera
+from tracking.cameras import Camera
 from tracking.errors import TrackingError
 from tracking.frames import ray_to_direction
 from tracking.kalman import DirectionFilter
@@ -520,7 +520,8 @@ class TemplateTracker:
 
     def _debloomed(self, image, bands, rect):
         """The image with bloomed columns suppressed where the window reads (or itself)."""
-        if not self.params.suppress_blooming or not isinstance(self.camera, UnifiedCamera):
+        centre = getattr(self.camera, "radial_centre_px", None)
+        if not self.params.suppress_blooming or centre is None:
             return image
         u0, v0, u1, v1 = self._disc_rect(rect)
         if bands is None:  # only the columns this window reads matter
@@ -529,7 +530,7 @@ class TemplateTracker:
         bands = [b for b in bands if b.u1 > u0 and b.u0 < u1]
         if not bands:
             return image
-        return suppress_blooming(image, self.camera.cx, self.camera.cy, (v0, v1), bands)
+        return suppress_blooming(image, *centre, (v0, v1), bands)
 
     def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """The view's pixels around the warped template (+pad samples), as float32."""
@@ -609,8 +610,9 @@ class TemplateTracker:
         w = self._wide
         if bands is None and p.suppress_blooming:
             bands = find_bloomed_columns(image)
-        if bands and isinstance(self.camera, UnifiedCamera):
-            image = suppress_blooming(image, self.camera.cx, self.camera.cy, None, bands)
+        centre = getattr(self.camera, "radial_centre_px", None)
+        if bands and centre is not None:
+            image = suppress_blooming(image, *centre, None, bands)
         rho, sector, loc = w.best(image, self.T_u8)
         if sector is not None and rho >= p.min_correlation:
             s, view = sector.scale, sector.view
