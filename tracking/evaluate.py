@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tracking.errors import ConfigError
+from tracking.evaluation.runner import evaluate_all
 from tracking.evaluation.scores import Scores, score
 from tracking.evaluation.sequence import RESULT_COLUMNS, Sequence, load_sequence
 from tracking.frames import direction_to_ray
@@ -145,23 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="RESULTS.csv (with several sequences: a folder)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    results = []
-    for s in a.sequences:
-        try:
-            seq = load_sequence(s)
-            rows = run_tracker(seq, progress=not a.quiet)
-        except (ConfigError, ValueError) as exc:
-            print(f"evaluate: error: {exc}", file=sys.stderr)
-            return 2
-        if a.out:
-            out = Path(a.out)
-            if len(a.sequences) > 1:
-                out.mkdir(parents=True, exist_ok=True)
-                out = out / f"{seq.path.name}.csv"
-            write_rows(out, rows)
-        results.append((seq.path.name, score_rows(seq, rows)))
-    print(summary_table(results))
-    return 0
+
+    def evaluate(path: str):
+        seq = load_sequence(path)
+        rows = run_tracker(seq, progress=not a.quiet)
+        return seq.path.name, score_rows(seq, rows), lambda out: write_rows(out, rows)
+
+    return evaluate_all("evaluate", a.sequences, a.out, evaluate, summary_table)
 
 
 if __name__ == "__main__":

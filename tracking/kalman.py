@@ -73,8 +73,9 @@ class ConstantVelocityFilter:
         self.stamp_s = stamp_s
         return self.values
 
-    def update(self, values) -> None:
-        """Fold in measured values (after predict at the same stamp)."""
+    def update(self, values, weight: float = 1.0) -> None:
+        """Fold in measured values (after predict at the same stamp); `weight` < 1 counts
+        them as noisier (measurement variance / weight)."""
         q = np.asarray(values, dtype=np.float64).reshape(-1)
         kf = self.kf
         if self.updates == 1:  # bootstrap the rates from the first two frames
@@ -89,7 +90,7 @@ class ConstantVelocityFilter:
             r = np.diag(kf.R)
             kf.P = np.diag(np.concatenate([r, 2 * r / dt**2 + 0.01]))
         else:
-            kf.update(q)
+            kf.update(q, R=kf.R / weight if weight != 1.0 else None)
         self.updates += 1
 
     def miss(self) -> None:

@@ -223,12 +223,15 @@ def _background(scene: ArmScene) -> np.ndarray:
             tex[r * sq : (r + 1) * sq, c * sq : (c + 1) * sq] = 230.0 if (r + c) % 2 else 25.0
     tex = np.pad(tex, sq // 2, constant_values=230.0)  # a white margin around the squares
 
-    # texture px (u, v) -> base frame: the first inner corner is at (1.5 sq, 1.5 sq)
+    # texture px (u, v) -> base frame. OpenCV puts pixel centres at integers: texel k
+    # covers [k - 0.5, k + 0.5], so the first inner corner, 1.5 squares from the
+    # texture's edge, is at 1.5 sq - 0.5 (without the half texel the board was drawn
+    # 1 mm off, 0.4 px in the image, and every pose found from it was off too)
     def to_base(u, v):
-        return BOARD.point_base((v - 1.5 * sq) / sq, (u - 1.5 * sq) / sq)
+        return BOARD.point_base((v + 0.5 - 1.5 * sq) / sq, (u + 0.5 - 1.5 * sq) / sq)
 
     th, tw = tex.shape
-    src = np.float32([[0, 0], [tw, 0], [tw, th], [0, th]])
+    src = np.float32([[-0.5, -0.5], [tw - 0.5, -0.5], [tw - 0.5, th - 0.5], [-0.5, th - 0.5]])
     dst = cam.project(np.array([to_base(*p) for p in src]) @ R.T + t).astype(np.float32)
     Hm = cv2.getPerspectiveTransform(src, dst)
     warped = cv2.warpPerspective(tex, Hm, (w, h), flags=cv2.INTER_LINEAR, borderValue=-1.0)

@@ -7,7 +7,10 @@ random smooth trajectories; the true joint angles are the ground truth. Prints:
   last 100 frames), per joint RMS / mean / max error, end-effector error, lines matched;
 - time per frame split into rendering, line extraction, matching, LM and the filter;
 - envelope monitoring: trajectories that leave the envelope (is every exit detected,
-  and how many frames late) and trajectories that stay inside (false alarms).
+  and how many frames late) and trajectories that stay inside (false alarms);
+- both scenario splits (drivers/sim/arm_record.py: TUNE, and HELD_OUT which the tracker
+  was never tuned on) recorded in the shared format and scored by the evaluator
+  (python -m tracking.arm_evaluate), exactly as an outside sequence would be.
 """
 
 from __future__ import annotations
@@ -123,12 +126,39 @@ def timing_rows(label: str, recs) -> list[str]:
     return [f"| {label} | {render:.1f} | {parts} | {total:.1f} / {p95:.1f} | {1000 / total:.0f} |"]
 
 
+def splits_rows(frames: int, seed: int) -> list[str]:
+    """Each scenario of both splits, recorded and run through the evaluator."""
+    import tempfile
+
+    from drivers.sim.arm_record import HELD_OUT, TUNE, record_arm
+    from tracking.arm.sequence import load_arm_sequence
+    from tracking.arm_evaluate import run_arm_tracker, score_rows, summary_table
+
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for split, names in (("tune", TUNE), ("held out", HELD_OUT)):
+            results = []
+            for name in names:
+                seq = load_arm_sequence(
+                    record_arm(f"{tmp}/{name}", frames=frames, seed=seed, scenario=name)
+                )
+                results.append((f"{split}: {name}", score_rows(seq, run_arm_tracker(seq))))
+            out.append(summary_table(results))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--long", type=int, default=1000, help="frames of the drift run")
     ap.add_argument("--runs", type=int, default=10, help="trajectories per envelope case")
+    ap.add_argument("--split-frames", type=int, default=300, help="frames per scenario")
     args = ap.parse_args(argv)
     model = load_arm_model()
+
+    print("Both scenario splits through the evaluator (300 frames each, automatic start)\n")
+    for table in splits_rows(args.split_frames, seed=3):
+        print(table)
+        print()
 
     print("Accuracy (degrees; end effector in cm; the true angles are the simulator's)\n")
     print("| case | joint | RMS, all frames | RMS, trusted frames | mean abs | max abs |")

@@ -203,7 +203,9 @@ def test_calibration_from_the_chessboard():
         cam = camera_from_chessboard(img, camera.K, BOARD_INNER, board_points_base())
         dT = cam.T_cam_base @ np.linalg.inv(camera.T_cam_base)
         angle = math.degrees(math.acos(min(1.0, (np.trace(dT[:3, :3]) - 1) / 2)))
-        assert angle < 0.3 and np.linalg.norm(dT[:3, 3]) < 0.01, eye
+        # (with the board drawn half a texel off, and a fixed sub-pixel window, this was
+        # up to 0.5 degrees and 15 mm off)
+        assert angle < 0.15 and np.linalg.norm(dT[:3, 3]) < 0.004, (eye, angle, dT[:3, 3])
     with pytest.raises(CalibrationError):
         camera_from_chessboard(
             np.full((480, 640), 90, np.uint8), CAMERA.K, BOARD_INNER, board_points_base()

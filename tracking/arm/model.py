@@ -441,25 +441,65 @@ def _dark_first(image: np.ndarray, grid: np.ndarray) -> bool:
     return grey(c0 - 0.5 * step_col - 0.5 * step_row) < grey(c0 - 0.5 * step_col + 0.5 * step_row)
 
 
+def _refined_corners(img: np.ndarray, corners: np.ndarray, pattern) -> np.ndarray:
+    """Corners refined by cv2.cornerSubPix in a window a third of the board's squares
+    (a fixed window is too small for large squares and reaches the next corner on small
+    ones); a corner that moves a quarter of a square is left where it was."""
+    cols, rows = pattern
+    g = corners.reshape(rows, cols, 2).astype(np.float64)
+    step = float(
+        np.median(
+            np.r_[
+                np.linalg.norm(np.diff(g, axis=0), axis=2).ravel(),
+                np.linalg.norm(np.diff(g, axis=1), axis=2).ravel(),
+            ]
+        )
+    )
+    win = int(np.clip(round(0.3 * step), 2, 8))
+    ref = cv2.cornerSubPix(
+        img,
+        corners.reshape(-1, 1, 2).astype(np.float32).copy(),
+        (win, win),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.001),
+    ).reshape(-1, 2)
+    moved = np.linalg.norm(ref - corners, axis=1) > 0.25 * step
+    ref[moved] = corners[moved]
+    return ref.astype(np.float64)
+
+
+def find_chessboard(image: np.ndarray, pattern: tuple[int, int]) -> np.ndarray:
+    """The board's inner corners (N, 2) px, in OpenCV's order (any of the four the
+    detectors give). findChessboardCornersSB first (it finds small, soft boards and boards
+    whose white margin is partly hidden), then findChessboardCorners with sub-pixel
+    refinement, then both on the image doubled (squares of a few pixels)."""
+    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    for scale in (1, 2):
+        img = (
+            image
+            if scale == 1
+            else cv2.resize(image, None, fx=2, fy=2, interpolation=cv2.INTER_CUBIC)
+        )
+        found, corners = cv2.findChessboardCornersSB(img, pattern, flags=flags)
+        if not found:
+            found, corners = cv2.findChessboardCorners(img, pattern)
+        if found:
+            c = _refined_corners(img, corners.reshape(-1, 2), pattern)
+            # pixel centres at integers: a doubled image's (2u + 0.5) is u's
+            return (c + 0.5) / scale - 0.5
+    raise CalibrationError(f"no {pattern[0]}x{pattern[1]} chessboard (inner corners) in the image")
+
+
 def camera_from_chessboard(
     image: np.ndarray, K: np.ndarray, pattern: tuple[int, int], board_points_base: np.ndarray
 ) -> FixedCamera:
     """The fixed camera's pose from one image of a chessboard whose inner corners
     (OpenCV's order, pattern = (columns, rows)) lie at board_points_base (N, 3) in the
-    arm's base frame, on its z = 0 plane: findChessboardCorners, sub-pixel corners,
+    arm's base frame, on its z = 0 plane: find_chessboard (both of OpenCV's detectors),
     IPPE inside RANSAC, then Levenberg-Marquardt on the corners that agree (at least
     80 %). The square diagonally before the first corner is the dark one. K: intrinsics
     (3x3, px), no distortion. In place of the seed's Tsai step."""
-    found, corners = cv2.findChessboardCorners(image, pattern)
-    if not found:
-        raise CalibrationError(f"no {pattern[0]}x{pattern[1]} chessboard in the image")
-    corners = cv2.cornerSubPix(
-        image,
-        corners.reshape(-1, 1, 2).astype(np.float32),
-        (5, 5),
-        (-1, -1),
-        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 0.01),
-    ).reshape(-1, 2)
+    corners = find_chessboard(image, pattern)
     obj = np.asarray(board_points_base, dtype=np.float64)
     if len(obj) != len(corners):
         raise CalibrationError(f"{len(corners)} corners found, {len(obj)} expected")

@@ -136,7 +136,8 @@ class ArmEstimate:
     """One frame's result: joint angles (rad), the fit's state and the time it took."""
 
     joints_rad: np.ndarray
-    status: str  # "tracking", "initialised", "reacquired"; "uncertain": not trusted
+    status: str  # "tracking", "initialised", "reacquired"; "uncertain", "unsupported": not
+    # trusted (unsupported: the fit converged, but a link's wireframe is short of edges)
     residual_px: float  # the seed's criterion: mean end-point error, weighted (see _score)
     mean_error_px: float  # plain mean |end-point distance| of the matched lines
     matched: int
@@ -267,6 +268,12 @@ class ArmTracker:
             else:
                 self.filter.update(est.joints_rad)
             self.bad_frames = 0
+        elif est.status == "unsupported":
+            # the fit matched and converged, but a link's wireframe is short of edges (a
+            # link end-on, or in front of the like-coloured wall): not vouched for, yet
+            # better than the prediction, which a moving arm leaves behind
+            self.filter.update(est.joints_rad, weight=WEAK_UPDATE_WEIGHT)
+            self.bad_frames += 1
         else:  # not trusted: report the prediction, which a failed fit cannot beat
             est = _with_joints(est, pred)
             self.filter.miss()
@@ -284,9 +291,9 @@ class ArmTracker:
             self.filter.miss()
 
     def _best_of(self, image, dist, starts, timings) -> ArmEstimate:
-        """The first candidate (they come best first) whose fit is consistent and whose
-        wireframe lies on edges; else the one with the smallest residual. The line
-        segments are extracted once, over the region all the candidates span."""
+        """Of the candidates whose fit is consistent and whose wireframe lies on edges, the
+        best supported; else the one with the smallest residual. The line segments are
+        extracted once, over the region all the candidates span."""
         best = None
         wide = np.diag(np.full(self.model.dof, math.radians(4.0) ** 2))
         te = time.perf_counter()
@@ -300,13 +307,19 @@ class ArmTracker:
         roi = (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
         segs = self.extractor.extract(image, roi)
         timings["extraction"] = timings.get("extraction", 0.0) + (time.perf_counter() - te) * 1e3
+        found = []
         for q in starts:
             e = self._track(image, q, wide, timings, use_prior=False, segs=segs)
             e = self._verified(e, dist, timings)
             if e.consistent:
-                return e
-            if best is None or e.residual_px < best.residual_px:
+                found.append(e)
+            elif best is None or e.residual_px < best.residual_px:
                 best = e
+        if found:
+            # of the fits that pass, the one whose least-supported link lies most on the
+            # edges: the first to pass may be a link folded onto other edges (a forearm
+            # 90 degrees off along the clutter passed with 0.39 where the truth had 0.61)
+            return max(found, key=lambda e: min(self._link_support(e, dist).values()))
         return best
 
     def _link_support(self, est: ArmEstimate, dist: np.ndarray) -> dict[int, float]:
@@ -324,7 +337,7 @@ class ArmTracker:
         timings["verification"] += (time.perf_counter() - tv) * 1e3
         values = list(support.values())
         if values and (min(values) < MIN_SUPPORT or sum(values) / len(values) < MEAN_SUPPORT):
-            return _with_status(est, "uncertain")
+            return _with_status(est, "unsupported")
         return est
 
     def _first_unsupported(self, est: ArmEstimate, dist: np.ndarray) -> int:
@@ -418,7 +431,7 @@ class ArmTracker:
             timings["edges"] = timings.get("edges", 0.0) + (time.perf_counter() - tr) * 1e3
         final = visible_lines(model, camera, q)
         mean_err = float(err.mean())
-        consistent = matched >= max(4, 0.35 * findable) and mean_err < 2.5
+        consistent = matched >= max(4, MIN_MATCHED_SHARE * findable) and mean_err < 2.5
         return ArmEstimate(
             q,
             "tracking" if consistent else "uncertain",
@@ -469,10 +482,14 @@ def _near(segs: Segments, lines: ModelLines, pad_px: float = 10.0) -> int:
 
 # ------------------------------------------------------------------ initialisation
 # the share of the visible wireframe that must lie on image edges (across the line):
-# every link at least MIN_SUPPORT, all of them MEAN_SUPPORT on average. On rendered
-# frames (seeds not used by the evaluation) the true pose passes 99 % of the time and a
-# pose 4-15 degrees off on one joint 6 %
-MIN_SUPPORT = 0.35
+# every link at least MIN_SUPPORT, all of them MEAN_SUPPORT on average; and of the
+# findable model lines, MIN_MATCHED_SHARE matched. Chosen on the TUNE split of
+# drivers/sim/arm_record.py only: at 0.35 and 0.35 the right pose went untrusted in
+# 2-10 % of its frames (an end-on link, JPEG-softened lines); at these, no trusted frame
+# of that split was more than 5 degrees off. The HELD_OUT split is reported, not tuned on
+MIN_SUPPORT = 0.28
+MIN_MATCHED_SHARE = 0.25
+WEAK_UPDATE_WEIGHT = 1 / 9  # an unsupported fit counts as a measurement 3x as noisy
 REACQUIRE_WINDOW_RAD = math.radians(45)  # how far a lost joint is looked for, either side
 MEAN_SUPPORT = 0.5
 ON_EDGE_PX = 2.0

@@ -110,12 +110,7 @@ def load_sequence(path: str | Path) -> Sequence:
             raise ValueError("box must be [x, y, w, h]")
     except (KeyError, TypeError, ValueError) as exc:
         raise SequenceError(f"{root / 'init.json'}: missing or bad field: {exc}") from exc
-    frames = sorted((root / "frames").glob("*.png")) if (root / "frames").is_dir() else []
-    if not frames:
-        raise SequenceError(f"{root / 'frames'} holds no frames (frames/000000.png, ...)")
-    for i, f in enumerate(frames):
-        if f.stem != f"{i:06d}":
-            raise SequenceError(f"{root / 'frames'}: expected {i:06d}.png, found {f.name}")
+    frames = frame_files(root)
     truth = _read_truth(root / "groundtruth.csv")
     if len(truth.frame) != len(frames) or not np.array_equal(truth.frame, np.arange(len(frames))):
         raise SequenceError(
@@ -221,3 +216,15 @@ class SequenceWriter:
     def close(self) -> None:
         self._gt.close()
         self._poses.close()
+
+
+def frame_files(root: Path) -> list[Path]:
+    """A sequence folder's frames/000000.png, 000001.png, ... in order (both formats);
+    none, or a gap in the numbers, is a SequenceError."""
+    frames = sorted((root / "frames").glob("*.png")) if (root / "frames").is_dir() else []
+    if not frames:
+        raise SequenceError(f"{root / 'frames'} holds no frames (frames/000000.png, ...)")
+    for i, f in enumerate(frames):
+        if f.stem != f"{i:06d}":
+            raise SequenceError(f"{root / 'frames'}: expected {i:06d}.png, found {f.name}")
+    return frames
