@@ -89,9 +89,31 @@ class RayCaster:
         else:
             out = out.copy()
         out = cv2.multiply(out, self._mask_u8)
-        if bloom is not None:  # a CCD smears the charge along the whole column
-            out[:, bloom[0] : bloom[1]] = 255
+        if bloom is not None:  # a CCD smears the charge along the column
+            self._bloom(out, *bloom)
         return out
+
+    def _bloom(self, out: np.ndarray, u0: int, u1: int, v_sun: int) -> None:
+        w = self.world
+        if w.sun_bloom_style == "column":
+            out[:, u0:u1] = 255
+            return
+        H, W = out.shape
+        rows = slice(0, H)
+        if w.sun_bloom_style == "smear":  # toward the nearer edge of the frame, part way
+            reach = int(round(w.sun_bloom_reach * (v_sun if v_sun < H / 2 else H - v_sun)))
+            rows = (
+                slice(max(0, v_sun - reach), v_sun + 1)
+                if v_sun < H / 2
+                else slice(v_sun, min(H, v_sun + reach + 1))
+            )
+        halo = max(w.sun_bloom_halo_px, 1e-3)
+        lo, hi = max(0, u0 - int(3 * halo)), min(W, u1 + int(3 * halo))
+        u = np.arange(lo, hi, dtype=np.float32)
+        dist = np.maximum(0.0, np.maximum(u0 - u, u - (u1 - 1)))
+        glow = 255.0 * np.exp(-0.5 * (dist / halo) ** 2)  # 255 over the core, fading out
+        block = out[rows, lo:hi].astype(np.float32)
+        out[rows, lo:hi] = np.clip(block + glow[None, :], 0, 255).astype(np.uint8)
 
     def _sky_and_ground(
         self, R_wc: np.ndarray, C: np.ndarray, depth: np.ndarray, img: np.ndarray
@@ -295,8 +317,8 @@ class RayCaster:
 
     def _sun(
         self, R_cw: np.ndarray, depth: np.ndarray, img: np.ndarray, blooming: bool
-    ) -> tuple[int, int] | None:
-        """Draw the sun if it is in view; the columns it blooms, if any."""
+    ) -> tuple[int, int, int] | None:
+        """Draw the sun if it is in view; the columns it blooms and its row, if any."""
         sun_cam = R_cw @ self.world.sun_direction
         if not bool(self.camera.imaged(sun_cam)):
             return None
@@ -308,7 +330,7 @@ class RayCaster:
         cv2.circle(img, (ui, vi), 5, 255, -1)
         if blooming and isinstance(self.camera, UnifiedCamera):
             hw = self.world.sun_bloom_half_width_px
-            return max(0, ui - hw), min(W, ui + hw + 1)
+            return max(0, ui - hw), min(W, ui + hw + 1), vi
         return None
 
 

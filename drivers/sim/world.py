@@ -204,6 +204,12 @@ class World:
     sun_direction: np.ndarray | None = None  # unit vector, world frame
     sun_bloom_half_width_px: int = 3
     name: str = "world"
+    # how the bloom looks: "column" (the whole column saturated, hard-edged), "halo" (a
+    # saturated core in a soft glow that fades over sun_bloom_halo_px), "smear" (a halo
+    # column that reaches only sun_bloom_reach of the way from the sun to the frame's edge)
+    sun_bloom_style: str = "column"
+    sun_bloom_halo_px: float = 0.0
+    sun_bloom_reach: float = 1.0
 
     def surfaces_at(self, t_s: float) -> list[Surface]:
         if not self.moving:
@@ -498,4 +504,14 @@ def world_from_dict(data: dict, where: str = "world", default_name: str = "world
         sun_dir,
         int(_num(sun or {}, "bloom_half_width_px", where, 3.0)),
         str(data.get("name", default_name)),
+        _bloom_style(sun or {}, where),
+        _num(sun or {}, "bloom_halo_px", where, 0.0),
+        _num(sun or {}, "bloom_reach", where, 1.0),
     )
+
+
+def _bloom_style(sun: dict, where: str) -> str:
+    style = str(sun.get("bloom_style", "column"))
+    if style not in ("column", "halo", "smear"):
+        raise WorldError(f"{where}: sun bloom_style {style!r}: column, halo or smear")
+    return style

@@ -304,3 +304,39 @@ def test_a_grown_box_seen_obliquely_is_followed_by_the_correction():
         p = np.c_[corners, np.ones(4)] @ seen(1.6, 0.004).T
         errors[correct] = np.abs(st.corners_view_px - p[:, :2] / p[:, 2:]).max()
     assert errors[True] < 0.5 < errors[False], errors
+
+
+def test_a_glowing_bloom_is_measured_and_taken_away():
+    # textured content, a saturated core and a soft glow that fades over ~20 columns
+    rng = np.random.default_rng(0)
+    clean = cv2.GaussianBlur(rng.uniform(40, 160, (480, 640)).astype(np.float32), (0, 0), 2.0)
+    u = np.arange(640, dtype=np.float32)
+    dist = np.maximum(0.0, np.maximum(300 - u, u - 305))
+    glow = 255.0 * np.exp(-0.5 * (dist / 6.0) ** 2)
+    bloomed = np.clip(clean + glow[None, :], 0, 255).astype(np.uint8)
+    bands = find_bloomed_columns(bloomed)
+    assert len(bands) == 1 and bands[0].glow is not None
+    b = bands[0]
+    assert b.u0 <= 300 and b.u1 >= 306  # the saturated core, and what the glow saturated
+    fixed = suppress_blooming(bloomed, 319.5, 239.5, None, bands)
+    outside = np.r_[b.u1 + 2 : b.u1 + 30, b.u0 - 30 : b.u0 - 2]
+    err = np.abs(fixed[:, outside].astype(int) - clean[:, outside].astype(int))
+    before = np.abs(bloomed[:, outside].astype(int) - clean[:, outside].astype(int))
+    assert np.median(err) <= 2 and np.percentile(err, 95) <= 6, np.percentile(err, 95)
+    assert np.percentile(before, 95) > 20  # the glow was there to take away
+
+
+def test_tracking_through_a_glowing_bloom(tmp_path):
+    # held out: a bloom with a soft halo over the target as the robot yaws (the paper's
+    # suppression alone lost it within frames: success 0.03)
+    from drivers.sim.record import record
+    from tracking.evaluate import run_tracker, score_rows
+    from tracking.evaluation.sequence import load_sequence
+
+    seq = load_sequence(
+        record("held_out/bloom_halo", tmp_path / "halo", duration_s=6.0, progress=False)
+    )
+    rows = run_tracker(seq)
+    s = score_rows(seq, rows)
+    assert s.success_at_1_5 >= 0.7, s.success_at_1_5
+    assert s.false_lock is None and rows[-1]["status"] == "tracking"

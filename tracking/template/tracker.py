@@ -39,7 +39,12 @@ from tracking.cameras import Camera
 from tracking.errors import TrackingError
 from tracking.frames import ray_to_direction
 from tracking.kalman import DirectionFilter
-from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.template.blooming import (
+    GLOW_REACH_PX,
+    Band,
+    find_bloomed_columns,
+    suppress_blooming,
+)
 from tracking.template.drift import FirstTemplate, modest
 from tracking.template.warp import (
     affine_shape,
@@ -65,6 +70,7 @@ from tracking.views import (
 
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
 DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
+MIN_TRUSTED = 0.4  # of a template's samples, the share that must be the camera's own
 
 
 @dataclass(frozen=True)
@@ -158,9 +164,14 @@ class TemplateTracker:
         self.D = np.eye(2)  # current template coordinates -> the designated template's
         self.A = np.eye(2) * scale
         self.b = np.array([x + w / 2, y + h / 2])
+        self._image_shape = image.shape[:2]
         image = self._debloomed(image, None, self._window_rect(2))
         roi, origin = self._roi(image, pad=2)
         self._cut_template(lowpass(roi, scale), origin)
+        trust = self._trust(self._window_rect(2))
+        if trust is not None:  # bloom over the designated box: its invented samples
+            nx, ny = self.n
+            self._T_trust = (sample_affine(trust, origin, self.A, self.b, nx, ny) > 0.5).reshape(-1)
         xs, ys = self._grid()
         self._first = FirstTemplate.of(self.T, *self._gxy, xs, ys, float(max(self.half)))
         self._set_P(np.eye(3))  # projective part of the designated box (drift correction)
@@ -196,6 +207,8 @@ class TemplateTracker:
         self._gxy = (gx, gy)
         self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
         self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
+        self._sd = sd  # (n, 6): for the weighted alignment (bloom over the window)
+        self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
         self.step = np.linalg.inv(Hm) @ sd.T  # (6, n): the parameter step per unit error
         # the step of a normalised error ((w - mean) / std - T) is
         # (step @ w - mean * step_sum) / std - step_T: no error image per iteration
@@ -246,9 +259,11 @@ class TemplateTracker:
             radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
         R = self._search_samples(scale, radius)
         rect = self._window_rect(R + 2)
+        self._image_shape = image.shape[:2]
         image = self._debloomed(image, bands, rect)
         raw, origin = self._roi_rect(image, rect)
         roi = lowpass(raw, scale)
+        trust = self._trust(rect)
         t1 = time.perf_counter()
         nx, ny = self.n
         window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
@@ -257,7 +272,10 @@ class TemplateTracker:
         dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
         self.b = self.b + self.A @ np.array([dx, dy])
         t2 = time.perf_counter()
-        residual = self._refine(roi, origin)
+        if trust is None and self._T_trust is None:
+            residual = self._refine(roi, origin)
+        else:  # bloom over the window or the template: what it hid counts for nothing
+            residual, rho = self._refine_weighted(roi, origin, trust)
         t3 = time.perf_counter()
         r_prev, s_prev = self._last_residual
         rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3) > p.max_residual_rise_per_s
@@ -273,7 +291,11 @@ class TemplateTracker:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
-            if not self._maybe_recut(raw, origin, stamp_s, image):
+            if trust is not None:
+                pass  # no new template from a patch partly invented
+            elif self._T_trust is not None:
+                self._recut_clean(raw, origin, stamp_s)
+            elif not self._maybe_recut(raw, origin, stamp_s, image):
                 self._since_drift += 1
                 if self._since_drift >= DRIFT_EVERY:
                     self._since_drift = 0
@@ -314,6 +336,57 @@ class TemplateTracker:
                 break
         e = self._error(roi, origin, nx, ny)
         return math.inf if e is None else mean_square(e)
+
+    def _refine_weighted(
+        self, roi: np.ndarray, origin: np.ndarray, trust_roi: np.ndarray | None
+    ) -> tuple[float, float]:
+        """The Gauss-Newton alignment with each sample weighted by how much of it is the
+        camera's (bloom suppression's inventions weigh nothing): the residual and the
+        normalised correlation over the trusted samples. With less than MIN_TRUSTED of
+        the template trusted, the patch cannot vouch for itself: inf, 0."""
+        nx, ny = self.n
+        sd = self._sd
+        for _ in range(self.params.affine_iterations):
+            wt = self._weights(trust_roi, origin).astype(np.float64)
+            n = wt.sum()
+            if n < MIN_TRUSTED * wt.size:
+                return math.inf, 0.0
+            w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
+            mean = float((w * wt).sum() / n)
+            std = math.sqrt(float((((w - mean) ** 2) * wt).sum() / n))
+            if std < 1e-6:
+                return math.inf, 0.0
+            e = (w - mean) / std - self.T.reshape(-1)
+            H = sd.T @ (sd * wt[:, None])
+            dp = np.linalg.solve(H, sd.T @ (e * wt))  # as the unweighted step: H^-1 SD^T e
+            self.A, self.b = compose_inverse(self.A, self.b, dp)
+            if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
+                break
+        wt = self._weights(trust_roi, origin)
+        w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)[wt]
+        T = self.T.reshape(-1).astype(np.float64)[wt]
+        if len(w) < MIN_TRUSTED * wt.size or w.std() < 1e-6:
+            return math.inf, 0.0
+        e = (w - w.mean()) / w.std()
+        Tn = (T - T.mean()) / max(T.std(), 1e-6)
+        return float(np.mean((e - Tn) ** 2)), float(np.mean(e * Tn))
+
+    def _weights(self, trust_roi: np.ndarray | None, origin: np.ndarray) -> np.ndarray:
+        """(n,) bool: the samples that are the camera's, in the image and in the template."""
+        nx, ny = self.n
+        wt = np.ones(nx * ny, bool)
+        if trust_roi is not None:
+            wt &= sample_affine(trust_roi, origin, self.A, self.b, nx, ny).reshape(-1) > 0.5
+        if self._T_trust is not None:
+            wt &= self._T_trust
+        return wt
+
+    def _recut_clean(self, raw: np.ndarray, origin: np.ndarray, stamp_s: float) -> None:
+        """The bloom that hid part of the template has gone: cut it again, whole, where it
+        is now (a re-cut at the current warp, its size unchanged)."""
+        self._cut_template(lowpass(raw, self._scale()), origin)
+        self.recuts += 1
+        self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), "sample"))
 
     def _refine_ecc(self, roi: np.ndarray, origin: np.ndarray) -> float:
         """The peer aligner: OpenCV's ECC (affine), same iterations, same residual."""
@@ -519,18 +592,33 @@ class TemplateTracker:
         return (int(lo_x) - 1, int(lo_y) - 1, int(hi_x) + 2, int(hi_y) + 2)
 
     def _debloomed(self, image, bands, rect):
-        """The image with bloomed columns suppressed where the window reads (or itself)."""
+        """The image with bloomed columns suppressed where the window reads (or itself);
+        self._filled: where the suppression invented pixels (u0, u1, v0, v1 blocks)."""
+        self._filled = []
         centre = getattr(self.camera, "radial_centre_px", None)
         if not self.params.suppress_blooming or centre is None:
             return image
         u0, v0, u1, v1 = self._disc_rect(rect)
-        if bands is None:  # only the columns this window reads matter
-            u0c, u1c = max(0, u0 - 1), min(image.shape[1], u1 + 1)
-            bands = [Band(b.u0 + u0c, b.u1 + u0c) for b in find_bloomed_columns(image[:, u0c:u1c])]
-        bands = [b for b in bands if b.u1 > u0 and b.u0 < u1]
+        if bands is None:  # the columns this window reads, and a glow's reach about them
+            reach = GLOW_REACH_PX + 1
+            u0c, u1c = max(0, u0 - reach), min(image.shape[1], u1 + reach)
+            bands = [b.shifted(u0c) for b in find_bloomed_columns(image[:, u0c:u1c])]
+        bands = [b for b in bands if _reach(b)[1] > u0 and _reach(b)[0] < u1]
         if not bands:
             return image
-        return suppress_blooming(image, *centre, (v0, v1), bands)
+        return suppress_blooming(image, *centre, (v0, v1), bands, self._filled)
+
+    def _trust(self, rect) -> np.ndarray | None:
+        """(H, W) float32 of the window's view pixels: 1 where the image is the camera's,
+        0 where bloom suppression invented it; None when nothing was invented."""
+        if not self._filled:
+            return None
+        mask = np.zeros(self._image_shape, np.uint8)
+        for u0, u1, v0, v1 in self._filled:
+            mask[v0:v1, max(0, u0 - 1) : u1 + 1] = 255  # with the interpolation's edges
+        x0, y0, x1, y1 = rect
+        m = self.lut.render_roi(mask, x0, y0, x1 - x0, y1 - y0).astype(np.float32)
+        return 1.0 - m / 255.0
 
     def _roi(self, image: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """The view's pixels around the warped template (+pad samples), as float32."""
@@ -703,6 +791,13 @@ class TemplateTracker:
             dt,
             tuple(phases),
         )
+
+
+def _reach(b: Band) -> tuple[int, int]:
+    """The columns a band touches: its core and its glow."""
+    if b.glow is None:
+        return b.u0, b.u1
+    return min(b.u0, b.glow_u0), max(b.u1, b.glow_u0 + len(b.glow))
 
 
 class TrackerGroup:
