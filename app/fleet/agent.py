@@ -119,6 +119,13 @@ class Agent:
         # would end is ended by the deadman already); the rest must be fresh
         if not isinstance(intent, TakeControl) and not self._fresh(seen):
             self.counters["intents_stale"] += 1
+            # told to its operator alone, so a click lost to a slow link is clicked again
+            age = "unknown" if seen is None else f"{time.monotonic() - seen:.1f} s"
+            self.session.notice(
+                f"Not done: what you saw was {age} old (limit {self.intent_ttl_s:.1f} s); "
+                "check the link and try again.",
+                to=str(getattr(intent, "operator", "")),
+            )
             return
         self.counters["intents"] += 1
         self.session.post(intent)

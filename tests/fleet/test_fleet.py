@@ -89,8 +89,19 @@ def test_a_bad_network_a_partition_and_stale_intents(poster):
             op = Operator(far)
             far.post(TakeControl(op.name, agent.token))
             assert wait_for(lambda: near.snapshot().control.owner == op.name, 10)
-            far.post(Designate(poster, operator=op.name))
-            assert wait_for(lambda: moving(near), 10), near.snapshot().mode_status
+
+            # 0.4 s of round trip against a 0.5 s time to live: a click may arrive too
+            # late; the agent says so to its operator alone, who clicks again
+            def refusals() -> int:
+                return sum("Not done" in n for n in op.notices())
+
+            for _ in range(5):
+                told = refusals()
+                far.post(Designate(poster, operator=op.name))
+                wait_for(lambda told=told: moving(near) or refusals() > told, 10)
+                if moving(near):
+                    break
+            assert moving(near), (near.snapshot().mode_status, op.notices())
             samples = []
             for _ in range(40):  # 4 s on the bad link
                 samples.append(moving(near))

@@ -283,6 +283,8 @@ def _grow(c: Corners, tree, used, seed: int) -> dict[tuple[int, int], int] | Non
                     continue
                 d = pred - c.uv[k]
                 n = float(np.hypot(*d))
+                if n < 1e-9:  # a prediction on the corner itself points nowhere
+                    continue
                 m = _neighbour(c, tree, used, k, d / n, n, -pol[k], taken)
                 if m is None or np.hypot(*(c.uv[m] - pred)) > 0.35 * step:
                     continue
