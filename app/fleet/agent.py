@@ -34,8 +34,8 @@ from app.fleet.codec import (
     snapshot_to_json,
     view_to_json,
 )
-from app.fleet.zconfig import endpoint, fleet_config
-from app.session.intents import Heartbeat, TakeControl
+from app.fleet.zconfig import endpoint, fleet_config, open_session, shown
+from app.session.intents import EStop, Heartbeat, ReleaseControl, TakeControl
 from app.session.link import LocalLink
 from tracking.errors import ConfigError, OmniteleopError
 
@@ -43,6 +43,10 @@ INTENT_TTL_S = 1.0  # an intent acting on a state older than this is refused
 PANORAMA_HZ = 5.0
 MAP_HZ = 1.0
 JPEG_QUALITY = 75
+MAX_ECHOED_OPERATORS = 8  # heartbeat round trips echoed in telemetry (newest first)
+# intents that act whatever the age of what their operator saw: stopping is always safe,
+# and a stale take is harmless (the drive it would end is ended by the deadman already)
+AGELESS_INTENTS = (EStop, ReleaseControl, TakeControl)
 
 
 class Agent:
@@ -115,9 +119,10 @@ class Agent:
         if isinstance(intent, Heartbeat):
             self.counters["intents_malformed"] += 1  # heartbeats have a key of their own
             return
-        # control intents act whatever their age (a stale take is harmless: the drive it
-        # would end is ended by the deadman already); the rest must be fresh
-        if not isinstance(intent, TakeControl) and not self._fresh(seen):
+        if seen is not None and not self._seen_ok(seen):  # not a time we ever sent
+            self.counters["intents_malformed"] += 1
+            return
+        if not isinstance(intent, AGELESS_INTENTS) and not self._fresh(seen):
             self.counters["intents_stale"] += 1
             # told to its operator alone, so a click lost to a slow link is clicked again
             age = "unknown" if seen is None else f"{time.monotonic() - seen:.1f} s"
@@ -142,13 +147,28 @@ class Agent:
         if seen is None:  # a console that saw nothing of us yet feeds no deadman
             self.counters["heartbeats_blind"] += 1
             return
+        if not self._seen_ok(seen):  # a state from the future would hold off the deadman
+            self.counters["heartbeats_malformed"] += 1
+            return
         self.session.post(Heartbeat(op, seen))
         self.counters["heartbeats"] += 1
         with self._echo_lock:
+            self._heartbeats.pop(op, None)
             self._heartbeats[op] = sent
+            while len(self._heartbeats) > MAX_ECHOED_OPERATORS:  # names cost nothing to make
+                self._heartbeats.pop(next(iter(self._heartbeats)))
+
+    @staticmethod
+    def _seen_ok(seen_agent_s: float) -> bool:
+        """A state's agent time we could have sent: finite and not in the future."""
+        return math.isfinite(seen_agent_s) and seen_agent_s <= time.monotonic()
 
     def _fresh(self, seen_agent_s: float | None) -> bool:
-        return seen_agent_s is not None and time.monotonic() - seen_agent_s <= self.intent_ttl_s
+        return (
+            seen_agent_s is not None
+            and self._seen_ok(seen_agent_s)
+            and time.monotonic() - seen_agent_s <= self.intent_ttl_s
+        )
 
     def _on_info(self, query) -> None:
         with query:
@@ -198,6 +218,11 @@ class Agent:
                         self._pub["map"].put(map_to_npz(state))
             except zenoh.ZError:  # the session is closing, or the link is gone: next cycle
                 self.counters["publish_failed"] += 1
+            except Exception as exc:  # one bad cycle (a value that will not encode) must
+                # not end the telemetry for good: counted, said once, next cycle
+                self.counters["publish_errors"] += 1
+                if self.counters["publish_errors"] == 1:
+                    print(f"omniteleop agent: a cycle not published: {exc!r}", file=sys.stderr)
 
     def _extra(self) -> dict:
         with self._echo_lock:
@@ -224,7 +249,11 @@ class Agent:
 
 # ------------------------------------------------------------------ omniteleop agent
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="omniteleop agent", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="omniteleop agent",
+        description="The vehicle agent: a session on the robot served over Eclipse Zenoh"
+        " (docs/fleet.md).",
+    )
     p.add_argument("--vehicle", default="sim://skid-steer", help="vehicle URL (%(default)s)")
     from app.cli import add_camera_arguments
 
@@ -233,10 +262,23 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="listen, e.g. tcp/0.0.0.0:7447")
     g.add_argument("--zenoh-connect", metavar="ENDPOINT", help="connect, e.g. tcp/router:7447")
-    p.add_argument("--deadman", type=float, default=1.0, help="s without the owner's heartbeat")
-    p.add_argument("--speed-limit", type=float, default=0.5, help="m/s")
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh configuration (JSON5): TLS certificates, access control (docs/fleet.md)",
+    )
+    p.add_argument(
+        "--deadman",
+        type=float,
+        default=1.0,
+        help="s without the owner's heartbeat before a drive ends (%(default)s; longer than"
+        " run's 0.5 s: the heartbeat crosses the network)",
+    )
+    p.add_argument("--speed-limit", type=float, default=0.5, help="m/s (%(default)s)")
     p.add_argument("--token", default=None, help="the session token (default: a new one)")
-    p.add_argument("--panorama-rate", type=float, default=PANORAMA_HZ, help="JPEGs per second")
+    p.add_argument(
+        "--panorama-rate", type=float, default=PANORAMA_HZ, help="JPEGs per second (%(default)s)"
+    )
     p.add_argument(
         "--intent-ttl",
         type=float,
@@ -257,13 +299,13 @@ def main(argv: list[str] | None = None) -> int:
         keys.check_id(args.id)
         if not (args.deadman > 0 and math.isfinite(args.deadman)):
             raise ConfigError("--deadman must be a finite number > 0 s")
-        if not args.panorama_rate > 0:
-            raise ConfigError("--panorama-rate must be > 0")
+        if not (args.panorama_rate > 0 and math.isfinite(args.panorama_rate)):
+            raise ConfigError("--panorama-rate must be a finite number > 0")
         if not (args.intent_ttl > 0 and math.isfinite(args.intent_ttl)):
             raise ConfigError("--intent-ttl must be a finite number > 0 s")
         listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
         connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
-        conf = fleet_config(listen, connect)
+        conf = fleet_config(listen, connect, args.zenoh_config)
     except (ValueError, OmniteleopError) as exc:
         print(f"omniteleop agent: error: {exc}", file=sys.stderr)
         return 2
@@ -284,14 +326,16 @@ def main(argv: list[str] | None = None) -> int:
         session = Session(
             vehicle, camera, speed_limit_m_s=args.speed_limit, control=gate, name=args.id
         )
-        z = zenoh.open(conf)
+        if connect:  # a client waits for its endpoint: say so, or it looks hung
+            print(f"omniteleop agent: connecting to {shown(connect[0])} (waiting)", flush=True)
+        z = open_session(conf)
         agent = Agent(
             session, z, args.id, panorama_hz=args.panorama_rate, intent_ttl_s=args.intent_ttl
         )
         stop = threading.Event()
         loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
         loop.start()
-        where = args.zenoh_listen or args.zenoh_connect
+        where = shown(args.zenoh_listen or args.zenoh_connect)
         print(f"omniteleop agent: {args.id} ({args.vehicle}) on {where}", flush=True)
         print(f"omniteleop agent: session token (needed to take control): {gate.token}", flush=True)
         wait_for_the_end(stop, loop.is_alive)

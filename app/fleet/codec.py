@@ -247,7 +247,7 @@ def _nav_from(d: dict | None, grid: dict | None) -> NavView | None:
 
 
 def snapshot_to_json(snap: Snapshot, agent_time_s: float, extra: dict | None = None) -> bytes:
-    """The telemetry message of one cycle (README: "telemetry")."""
+    """The telemetry message of one cycle (docs/fleet.md: "telemetry")."""
     c = snap.control
     t = snap.telemetry
     d = {

@@ -23,7 +23,7 @@ import zenoh
 from app.console.page import OperatorUI
 from app.fleet import keys
 from app.fleet.remote import RemoteLink, VehicleUnreachable
-from app.fleet.zconfig import endpoint, fleet_config
+from app.fleet.zconfig import endpoint, fleet_config, open_session, shown
 from app.web.page import Page
 from tracking.errors import OmniteleopError
 
@@ -45,14 +45,18 @@ class FleetConsole:
         port: int = 8080,
         name: str | None = None,
         rate_hz: float = 10.0,
+        tls=None,
     ) -> None:
-        self.z, self.host, self.port, self.rate_hz = z, host, port, rate_hz
+        self.z, self.host, self.port, self.rate_hz, self.tls = z, host, port, rate_hz, tls
         self.name = name or f"console-{secrets.token_hex(3)}"
         self.vehicles: dict[str, VehicleEntry] = {}
         self.failed: dict[str, str] = {}  # vehicle -> why its page could not be made
+        self._ports_taken = 0  # vehicles' pages on --port + 1, + 2, ... in order found
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self.page = Page("fleet console", host, port, loopback_only=False)
+        # behind the front door like every vehicle's page (Origin checked, connections
+        # capped, viser on a private loopback port), over HTTPS with --tls-cert
+        self.page = Page("fleet console", host, port, loopback_only=False, door=True, tls=tls)
         self.url = self.page.url
         self.index = self.page.server.gui.add_markdown("Looking for vehicles…")
         self._watch = z.liveliness().declare_subscriber(
@@ -93,9 +97,10 @@ class FleetConsole:
             if vid in self.vehicles or self._stop.is_set():
                 link.close()
                 return
-            port = 0 if self.port == 0 else self.port + 1 + len(self.vehicles)
+            self._ports_taken += 1  # under the lock: two found at once get two ports
+            port = 0 if self.port == 0 else self.port + self._ports_taken
         try:
-            ui = OperatorUI(link, self.host, port, self.rate_hz, console=self.name)
+            ui = OperatorUI(link, self.host, port, self.rate_hz, console=self.name, tls=self.tls)
         except OmniteleopError as exc:
             link.close()
             with self._lock:
@@ -153,27 +158,37 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--zenoh-connect", metavar="ENDPOINT", help="e.g. tcp/robot.local:7447")
     g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="agents connect here instead")
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh configuration (JSON5): TLS certificates, access control (docs/fleet.md)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address the pages bind (%(default)s)")
     p.add_argument("--port", type=int, default=8080, help="the index page; vehicles from +1")
     p.add_argument("--name", default=None, help="this console's name (operators are name/page-N)")
+    p.add_argument("--tls-cert", metavar="PEM", default=None, help="serve the pages over HTTPS")
+    p.add_argument("--tls-key", metavar="PEM", default=None, help="the certificate's key")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    from app.cli import wait_for_the_end
+    from app.cli import tls_from_args, wait_for_the_end
 
     args = build_parser().parse_args(argv)
     try:
         listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
         connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
-        conf = fleet_config(listen, connect)
-    except ValueError as exc:
+        conf = fleet_config(listen, connect, args.zenoh_config)
+        tls = tls_from_args(args)
+        if connect:  # a client waits for its endpoint: say so, or it looks hung
+            print(f"omniteleop console: connecting to {shown(connect[0])} (waiting)", flush=True)
+        z = open_session(conf)
+    except (ValueError, OmniteleopError) as exc:
         print(f"omniteleop console: error: {exc}", file=sys.stderr)
         return 2
-    z = zenoh.open(conf)
     console = None
     try:
-        console = FleetConsole(z, args.host, args.port, args.name)
+        console = FleetConsole(z, args.host, args.port, args.name, tls=tls)
         print(f"omniteleop console: {console.name} — open {console.url}", flush=True)
         wait_for_the_end(threading.Event(), lambda: True)
     except OmniteleopError as exc:

@@ -38,7 +38,7 @@ class SessionLink(Protocol):
         ...
 
     def pictures(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray, VirtualView]:
-        """(panorama, view, the view's VirtualView) of a snapshot, grey or RGB uint8."""
+        """(panorama, view, the view's VirtualView) of a snapshot, grey or BGR uint8."""
         ...
 
     def raw(self, snap: Snapshot) -> np.ndarray | None:

@@ -22,10 +22,10 @@ from tests.drivers.helpers import ROOT, free_port, wait_for
 class AgentProcess:
     """`omniteleop agent` in a process of its own, listening on a free port."""
 
-    def __init__(self, vehicle_id: str = "rover-1", *args: str) -> None:
+    def __init__(self, vehicle_id: str = "rover-1", *args: str, scheme: str = "tcp") -> None:
         self.id = vehicle_id
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
             [
@@ -84,9 +84,9 @@ class AgentProcess:
 
 
 @contextlib.contextmanager
-def console_link(endpoint: str, vehicle_id: str, console: str):
+def console_link(endpoint: str, vehicle_id: str, console: str, config_file: str | None = None):
     """A console's RemoteLink to a vehicle on its own Zenoh session; closed after."""
-    z = zenoh.open(fleet_config(connect=[endpoint]))
+    z = zenoh.open(fleet_config(connect=[endpoint], config_file=config_file))
     link = None
     try:
         link = RemoteLink(z, vehicle_id, console=console)

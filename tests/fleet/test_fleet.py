@@ -10,8 +10,9 @@ import pytest
 import zenoh
 
 from app.fleet import keys
+from app.fleet.codec import envelope
 from app.fleet.zconfig import fleet_config
-from app.session.intents import Designate, EStop, SetSpeedLimit, TakeControl
+from app.session.intents import Designate, EStop, ReleaseControl, SetSpeedLimit, TakeControl
 from drivers import open_vehicle
 from tests.drivers.helpers import wait_for
 from tests.fleet.helpers import AgentProcess, Operator, console_link
@@ -180,4 +181,45 @@ def test_malformed_input_is_counted_and_never_acted_on():
             assert wait_for(lambda: link.snapshot().estopped, 2)
     finally:
         z.close()
+        assert agent.stop() == 0, agent.output()
+
+
+def test_times_no_agent_ever_sent_are_refused(poster):
+    """A console's heartbeats and intents carry the agent time of the state they acted on:
+    one from the future (a bug, or a console gaming the deadman) never holds the deadman
+    off nor makes an intent fresh; stopping and letting go act whatever their age."""
+    agent = AgentProcess("rover-3", "--deadman", "1.0")
+    try:
+        with console_link(agent.endpoint, "rover-3", "gamer") as link:
+            op = Operator(link)
+            link.post(TakeControl(op.name, agent.token))
+            assert wait_for(lambda: link.snapshot().control.owner == op.name, 10)
+            link.post(Designate(poster, operator=op.name))
+            assert wait_for(lambda: moving(link), 10), link.snapshot().mode_status
+            z = zenoh.open(fleet_config(connect=[agent.endpoint]))
+            try:
+                counters = lambda: link.message()["agent"]["counters"]  # noqa: E731
+                before = counters().get("heartbeats_malformed", 0)
+                op.stop()  # from now on only beats that claim a future state
+                t0 = time.monotonic()
+                while time.monotonic() - t0 < 2.5 and not stopped(link):
+                    beat = {"operator": op.name, "seen_agent_s": 1e300, "sent_s": 0.0}
+                    z.put(keys.key("rover-3", "heartbeat"), json.dumps(beat))
+                    time.sleep(0.2)
+                stop_s = time.monotonic() - t0
+                assert stopped(link) and stop_s <= 1.0 + 0.5, stop_s
+                assert counters().get("heartbeats_malformed", 0) > before
+                # a designation claiming a future state: refused, counted
+                bad = json.loads(envelope(Designate(poster, operator=op.name), 0.0))
+                bad["seen_agent_s"] = 1e300
+                malformed = counters().get("intents_malformed", 0)
+                z.put(keys.key("rover-3", "intents"), json.dumps(bad))
+                assert wait_for(lambda: counters().get("intents_malformed", 0) > malformed, 5)
+                assert not link.snapshot().driving
+                # letting go, from a state long gone (agent time 0): acts all the same
+                z.put(keys.key("rover-3", "intents"), envelope(ReleaseControl(op.name), 0.0))
+                assert wait_for(lambda: link.snapshot().control.owner in ("", None), 5)
+            finally:
+                z.close()
+    finally:
         assert agent.stop() == 0, agent.output()
