@@ -23,6 +23,7 @@ import app.session.control as control_mod
 import app.web.token_door as door_mod
 from app.session.control import ControlGate
 from app.web.token_door import COOKIE, MAX_PER_ADDRESS, MAX_WRONG, TokenDoor, tls_context
+from tests.drivers.helpers import wait_for
 
 TOKEN = "right-token-1234567"
 
@@ -228,7 +229,8 @@ def test_huge_heads_and_bad_websocket_keys_are_refused(door):
     )
     with socket.create_connection(("127.0.0.1", door.port), timeout=5) as s:
         s.sendall(bad_key)  # through the door (the right cookie): viser itself refuses it
-        assert not s.recv(200).startswith(b"HTTP/1.1 101")
+        answer = s.recv(200)
+        assert answer.startswith(b"HTTP/1.1 4"), answer  # refused, not merely not upgraded
 
 
 @settings(
@@ -283,3 +285,40 @@ def test_no_token_in_recordings(tmp_path):
     with path.open("rb") as f:
         topics = [ch.topic for _, ch, _ in make_reader(f).iter_messages()]
     assert "/intent" in topics
+
+
+def test_a_head_dribbled_slower_than_the_timeout_is_dropped(door, monkeypatch):
+    monkeypatch.setattr(door_mod, "HEAD_TIMEOUT_S", 0.5)
+    before = door.malformed
+    with socket.create_connection(("127.0.0.1", door.port), timeout=5) as s:
+        s.sendall(b"GET / HTTP/1.1\r\n")  # and then nothing: a slowloris
+        t0 = time.monotonic()
+        assert s.recv(100).startswith(b"HTTP/1.1 400")
+        assert s.recv(100) == b""  # closed after the answer
+        assert time.monotonic() - t0 < 3.0
+    assert door.malformed == before + 1
+    r, _ = _get(door.port, "/")
+    assert r.status == 401  # the door serves on
+
+
+def test_connections_are_capped_overall_and_freed_when_they_close(door, monkeypatch):
+    monkeypatch.setattr(door_mod, "MAX_CONNECTIONS", 6)
+    idle = []
+    try:
+        for i in range(6):  # six addresses, one idle connection each: under their shares
+            idle.append(
+                socket.create_connection(
+                    ("127.0.0.1", door.port), timeout=5, source_address=(f"127.0.0.{10 + i}", 0)
+                )
+            )
+        assert wait_for(lambda: door.open_connections == 6, 3)
+        with socket.create_connection(
+            ("127.0.0.1", door.port), timeout=5, source_address=("127.0.0.99", 0)
+        ) as s:
+            assert s.recv(100).startswith(b"HTTP/1.1 503")  # everyone's share is used
+    finally:
+        for s in idle:
+            s.close()
+    assert wait_for(lambda: door.open_connections == 0, 3)
+    r, _ = _get(door.port, "/")
+    assert r.status == 401

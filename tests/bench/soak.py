@@ -1,8 +1,9 @@
 """python -m tests.bench.soak [--minutes 60] (make soak): the console on the simulator,
 realtime, for a long time: the control loop with its page server up and a recorder on,
 a target designated again and again, the E-stop pressed and released now and then.
-Prints memory (RSS) and cycle statistics over time; exits 1 if memory grows or cycles
-are missed (the checks tests/app/test_soak.py runs for two minutes)."""
+Prints memory (RSS) and cycle statistics over time; exits 1 if memory grows, cycles are
+missed, records are dropped or the UI errs (tests/app/test_soak.py runs it for two
+minutes)."""
 
 from __future__ import annotations
 
@@ -118,7 +119,12 @@ def main(argv=None) -> int:
         f" {r['work_p50_ms']:.1f} ms | {r['work_max_ms']:.1f} ms | {r['dropped_records']} |"
         f" {r['ui_errors']} |"
     )
-    ok = r["growth_mb"] < MAX_GROWTH_MB and r["cycle_share"] >= MIN_CYCLE_SHARE
+    ok = (
+        r["growth_mb"] < MAX_GROWTH_MB
+        and r["cycle_share"] >= MIN_CYCLE_SHARE
+        and r["dropped_records"] == 0
+        and r["ui_errors"] == 0
+    )
     return 0 if ok else 1
 
 

@@ -18,6 +18,8 @@ from app.session.session import Session
 from drivers import open_vehicle
 from drivers.cameras.opener import open_camera, parse_mount
 from drivers.cameras.sequence import SequenceCamera
+from drivers.cameras.video import VideoCamera
+from drivers.errors import CameraError
 from drivers.sim.record import record
 from tracking.cameras import MountedCamera, UnifiedCamera
 from tracking.errors import CameraModelError, ConfigError
@@ -103,12 +105,13 @@ def test_mount_strings():
 
 class _Mjpeg(BaseHTTPRequestHandler):
     frames: list[bytes] = []
+    count = 600  # frames sent, then the stream ends
 
     def do_GET(self):  # noqa: N802 - the http.server API
         self.send_response(200)
         self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
         self.end_headers()
-        for k in range(600):
+        for k in range(self.count):
             jpg = self.frames[k % len(self.frames)]
             head = b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
             try:
@@ -162,3 +165,43 @@ def test_a_live_colour_stream_through_the_session(scenes, tmp_path):
         session.close()
         camera.close()
         srv.shutdown()
+
+
+class _Unplugged(_Mjpeg):
+    """A stream that sends `count` frames, then hangs up (the camera unplugged)."""
+
+    count = 20
+
+
+def test_a_camera_unplugged_is_an_error_and_plugged_back_gives_frames_again():
+    img = np.full((120, 160), 90, np.uint8)
+    cv2.circle(img, (80, 60), 30, 200, -1)
+    _Unplugged.frames = [cv2.imencode(".jpg", img)[1].tobytes()]
+    srv = ThreadingHTTPServer(("127.0.0.1", 0), _Unplugged)
+    port = srv.server_port
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    cam = VideoCamera(f"http://127.0.0.1:{port}/cam.mjpg", stale_s=1.0, reopen_s=0.5)
+    try:
+        assert cam.read().image.shape == (120, 160)
+        srv.shutdown()  # unplugged: the stream ends and nothing answers on the port
+        srv.server_close()
+        with pytest.raises(CameraError, match="no frame"):
+            for _ in range(100):
+                cam.read()
+        # plugged back in (the same address): the reader finds it and frames come again
+        srv = ThreadingHTTPServer(("127.0.0.1", port), _Unplugged)
+        _Unplugged.count = 600
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        got = None
+        deadline = time.monotonic() + 15
+        while got is None and time.monotonic() < deadline:
+            try:
+                got = cam.read()
+            except CameraError:
+                pass
+        assert got is not None and cam.reopens >= 1
+        assert float(got.image[60, 80]) > 150  # the picture, not garbage
+    finally:
+        cam.close()
+        srv.shutdown()
+        srv.server_close()
