@@ -1,12 +1,15 @@
 """The tracker evaluation over the scenario suite, with OpenCV's trackers side by side.
 
-    python -m tests.bench.tracker_suite [--out out/suite] [--fresh] [--no-peers]
+    python -m tests.bench.tracker_suite [--split tune|held_out|both] [--out out/suite]
+                                        [--fresh] [--no-peers]
 
 Records each scenario (once; --fresh to redo) into the shared sequence format, runs our
 tracker with the app's defaults (and again without its drift correction), the same
 pipeline with cv2.findTransformECC as the aligner, and (in .venv-peers, the contrib
 build) CSRT, KCF and MIL on the panorama.
-Prints Markdown tables; scores as shared/specs/omni-sequence.md defines them.
+Prints Markdown tables, one set per split; scores as shared/specs/omni-sequence.md
+defines them. TUNE is what the tracker was developed on; HELD_OUT
+(static/scenarios/held_out) was never tuned on, and a gap between the two is a defect.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from tracking.evaluation.sequence import load_sequence
 from tracking.template import TrackerParams
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = [
+TUNE = [
     "smooth_approach",
     "long_approach",
     "rough_terrain",
@@ -33,7 +36,12 @@ SCENARIOS = [
     "blooming",
     "lighting",
     "curb_drop",
+    "occlusion_approach",
+    "yaw_steps",
+    "close_range",
 ]
+HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
+HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
 PEERS = ["CSRT", "KCF", "MIL"]
 NO_DRIFT = "ours, no drift correction"
 PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
@@ -47,16 +55,26 @@ def f3(v) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--split", choices=["tune", "held_out", "both"], default="both")
     ap.add_argument("--out", default=str(ROOT / "out" / "suite"))
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--no-peers", action="store_true")
     a = ap.parse_args(argv)
-    out = Path(a.out)
+    splits = {"tune": [("TUNE", TUNE, None)], "held_out": [("HELD_OUT", HELD_OUT, HELD_OUT_DIR)]}
+    splits["both"] = splits["tune"] + splits["held_out"]
+    for title, names, folder in splits[a.split]:
+        results = evaluate_split(names, folder, Path(a.out), a.fresh, a.no_peers)
+        print(f"\n### {title}\n")
+        report(results)
+    return 0
+
+
+def evaluate_split(names, folder, out: Path, fresh: bool, no_peers: bool) -> dict:
     results = {}
-    for name in SCENARIOS:
+    for name in names:
         seq_dir = out / name
-        if a.fresh or not (seq_dir / "groundtruth.csv").exists():
-            record(name, seq_dir, progress=False)
+        if fresh or not (seq_dir / "groundtruth.csv").exists():
+            record(name if folder is None else folder / f"{name}.json", seq_dir, progress=False)
         seq = load_sequence(seq_dir)
         r = {
             "ours": score_rows(seq, run_tracker(seq)),
@@ -64,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             # what the drift correction of the designated box is worth (an ablation)
             NO_DRIFT: score_rows(seq, run_tracker(seq, TrackerParams(correct_drift=False))),
         }
-        if not a.no_peers and PEER_PYTHON.exists():
+        if not no_peers and PEER_PYTHON.exists():
             peer_out = out / "_peers" / name
             subprocess.run(
                 [str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir), str(peer_out)],
@@ -77,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
                     r[p] = score_rows(seq, list(csv.DictReader(f)))
         results[name] = r
         print(f"evaluated {name}", file=sys.stderr)
+    return results
+
+
+def report(results: dict) -> None:
     cols = ["ours", NO_DRIFT, "ECC"] + [p for p in PEERS if p in next(iter(results.values()))]
     print("Success at 1.5 deg / AUC 0-5 deg (higher is better)\n")
     print("| scenario | " + " | ".join(cols) + " | AUC ours / best OpenCV peer |")
@@ -108,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
             + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols)
             + " |"
         )
-    return 0
 
 
 if __name__ == "__main__":

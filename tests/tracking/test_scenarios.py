@@ -1,7 +1,7 @@
 """One end-to-end run per scenario: record a short stretch, track it, a modest bar.
 
-The full figures come from `make eval` (tests/bench/tracker_suite.py), reported in the
-README; these only make sure no scenario silently breaks.
+The full figures come from `make eval` (tests/bench/tracker_suite.py), reported in
+docs/tracker.md; these only make sure no scenario silently breaks.
 """
 
 import pytest
@@ -19,6 +19,10 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
     "blooming": (4.0, 0.8),
     "lighting": (5.0, 0.9),
     "curb_drop": (7.0, 0.8),
+    # hidden while the vehicle drives on; a copy of the poster 4.2 m beside it
+    "occlusion_approach": (7.0, 0.9),
+    "twin_approach": (7.0, 0.9),
+    "twin_long_occlusion": (8.0, 0.85),  # hidden for over 2 s: the wide search runs
 }
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from tracking.cameras import Camera
 from tracking.errors import TrackingError
-from tracking.frames import ray_to_direction
+from tracking.frames import ray_to_direction, wrap_angle_rad
 from tracking.kalman import DirectionFilter
 from tracking.template.blooming import (
     GLOW_REACH_PX,
@@ -70,6 +70,9 @@ from tracking.views import (
 
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
 DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
+LOOKALIKE_EVERY = 25  # tracked frames between scans for look-alikes about the target
+LOOKALIKE_DEG = 3.0  # a re-lock this near where a look-alike should be is the look-alike
+LOOKALIKE_MEMORY_S = 6.0  # one unseen by a scan (hidden, say) is remembered this long
 MIN_TRUSTED = 0.4  # of a template's samples, the share that must be the camera's own
 
 
@@ -84,8 +87,12 @@ class TrackerParams:
     min_correlation: float = 0.8  # rho_min of the correlation search
     edge_margin_px: float = 8.0  # transfer views when the window comes this close to the edge
     recover_for_s: float = 2.0  # recovering this long: wide search
+    # sizes tried about the predicted one while recovering: steps of 7 % either way let a
+    # half-hidden target pass the acceptance test (measured on occlusion); the prediction alone
+    recovery_scales: tuple[float, ...] = (1.0,)
     wide_search_for_s: float = 4.0  # then lost
     wide_sector_deg: float = 20.0
+    wide_near_deg: float = 6.0  # a wide-search peak this near the prediction comes first
     max_growth: float = 0.3  # SRmax: relative size change (either way) that re-cuts
     max_total_growth: float = 50.0  # SAmax: against the first template
     max_rotation_deg: float = 12.0  # shape drift that re-cuts
@@ -184,8 +191,13 @@ class TemplateTracker:
         az, el = ray_to_direction(view.pixel_to_ray(self.b))
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: WideSearch | None = None
+        self._lookalikes: list[tuple[float, float, float]] = []  # d az, d el rad; seen at s
+        self._since_scan = LOOKALIKE_EVERY  # scan on the first tracked frame
+        self._now = stamp_s
         self._misses = 0
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
+        self._sizes: list[tuple[float, float]] = []  # (stamp, log designated size), recent
+        self._growth_per_s = 0.0  # d log(size) / dt over the last second tracked
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -241,6 +253,7 @@ class TemplateTracker:
             self.state = self._state(LOST, stamp_s, math.inf, 0.0, 0.0, self._window_box())
             return self.state
         t0 = time.perf_counter()
+        self._now = stamp_s
         p = self.params
         if p.predict:
             az, el = self.kf.predict(stamp_s, yaw_rate_rad_s)
@@ -248,16 +261,32 @@ class TemplateTracker:
             if pred is not None:
                 self.b = np.array(pred)
         if self.status == WIDE_SEARCH:
+            # near the prediction first (a target that reappears where the motion put
+            # it, grown as the approach goes on), then the sweep all around
+            state = self._track_locally(image, stamp_s, bands, t0)
+            if state.status == TRACKING:
+                return state
             return self._wide_search(image, stamp_s, bands, t0)
         self._maybe_transfer()
+        return self._track_locally(image, stamp_s, bands, t0)
+
+    def _track_locally(self, image, stamp_s: float, bands, t0: float) -> TrackState:
+        """The correlation search about the prediction, the affine alignment and the
+        acceptance test; the state after it."""
+        p = self.params
         A0, b0 = self.A.copy(), self.b.copy()
-        scale = self._scale()
+        scales = (1.0,)
         if self.status == TRACKING:
             radius = p.search_radius_px
         else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
             self._misses += 1
             radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
-        R = self._search_samples(scale, radius)
+            lost_for = stamp_s - self._last_good_s
+            # the size it has grown to meanwhile, and a step either way
+            self.A = A0 * math.exp(max(-1.0, min(1.0, self._growth_per_s * lost_for)))
+            scales = p.recovery_scales
+        scale = self._scale()
+        R = self._search_samples(scale * min(scales), radius)
         rect = self._window_rect(R + 2)
         self._image_shape = image.shape[:2]
         image = self._debloomed(image, bands, rect)
@@ -265,12 +294,10 @@ class TemplateTracker:
         roi = lowpass(raw, scale)
         trust = self._trust(rect)
         t1 = time.perf_counter()
-        nx, ny = self.n
-        window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
-        score = cv2.matchTemplate(window, self.T_u8, cv2.TM_CCOEFF_NORMED)
-        _, rho, _, loc = cv2.minMaxLoc(score)
-        dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
-        self.b = self.b + self.A @ np.array([dx, dy])
+        avoid = self._lookalike_pixels() if self.status != TRACKING else []
+        rho, A_best, shift = self._search(roi, origin, radius, scales, avoid)
+        self.A = A_best
+        self.b = self.b + self.A @ shift
         t2 = time.perf_counter()
         if trust is None and self._T_trust is None:
             residual = self._refine(roi, origin)
@@ -282,6 +309,7 @@ class TemplateTracker:
         ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
         if ok:
             self._misses = 0
+            self._note_size(stamp_s)
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
             self._last_residual = (residual, stamp_s)
@@ -300,11 +328,17 @@ class TemplateTracker:
                 if self._since_drift >= DRIFT_EVERY:
                     self._since_drift = 0
                     self._correct_drift(image)
+            self._since_scan += 1
+            if self._since_scan >= LOOKALIKE_EVERY and self.status == TRACKING:
+                self._since_scan = 0
+                self._scan_lookalikes(image, stamp_s)
         else:
             self.A, self.b = A0, b0
             self.kf.miss()
             status = RECOVERING
-            if stamp_s - self._last_good_s > p.recover_for_s:
+            if self.status == WIDE_SEARCH:
+                status = WIDE_SEARCH  # the sweep goes on (its tables are kept)
+            elif stamp_s - self._last_good_s > p.recover_for_s:
                 status = WIDE_SEARCH
                 self._wide = None
         self.status = status
@@ -318,6 +352,114 @@ class TemplateTracker:
             (t1 - t0, t2 - t1, t3 - t2),
         )
         return self.state
+
+    def _search(self, roi, origin, radius_px, scales, avoid=()):
+        """Normalised correlation of the template over +-radius_px view pixels about b,
+        at each of `scales` times the warp; peaks where a look-alike should be (`avoid`:
+        view pixels) ignored. Returns (rho, the warp of the best scale, the peak's shift
+        in its samples)."""
+        nx, ny = self.n
+        A_base = self.A
+        best = (-1.0, A_base, np.zeros(2))
+        for k in scales:
+            self.A = A_base * k
+            s = self._scale()
+            R = self._search_samples(s, radius_px)
+            window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
+            score = cv2.matchTemplate(window, self.T_u8, cv2.TM_CCOEFF_NORMED)
+            if avoid:
+                inv = np.linalg.inv(self.A)
+                yy, xx = np.ogrid[-R : R + 1, -R : R + 1]
+                for px in avoid:
+                    ox, oy = inv @ (px - self.b)
+                    r = max(2.0, math.radians(LOOKALIKE_DEG) * self.lut.view.f / s)
+                    score[((xx - ox) ** 2 + (yy - oy) ** 2) <= r * r] = -1.0
+            _, rho, _, loc = cv2.minMaxLoc(score)
+            if rho > best[0]:
+                dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
+                shift = np.array([dx, dy])
+                best = (rho, self.A, shift)
+        self.A = A_base
+        return best
+
+    def _scan_lookalikes(self, image: np.ndarray, stamp_s: float) -> None:
+        """Remember where, about the target, something else matches the template as well
+        (a copy of the poster): after a loss, a re-lock there is no re-lock. Searched
+        over the recovery search's widest reach, as offsets of direction from the target."""
+        p = self.params
+        s = self._scale()
+        R = self._search_samples(s, 2 * p.recovery_radius_px)
+        raw, origin = self._roi(image, pad=R + 2)
+        nx, ny = self.n
+        window = self._sample(lowpass(raw, s), origin, nx + 2 * R, ny + 2 * R)
+        score = cv2.matchTemplate(window, self.T_u8, cv2.TM_CCOEFF_NORMED)
+        own = max(nx, ny) / 2  # the target's own peak and its shoulders
+        yy, xx = np.ogrid[-R : R + 1, -R : R + 1]
+        score[(xx * xx + yy * yy) <= own * own] = -1.0
+        az0, el0 = self.lut.view.pixel_to_direction_fast(*self.b)
+        found = []
+        for _ in range(3):
+            _, rho, _, loc = cv2.minMaxLoc(score)
+            if rho < p.min_correlation - 0.1:
+                break
+            px = self.b + self.A @ np.array([loc[0] - R, loc[1] - R], dtype=np.float64)
+            az, el = self.lut.view.pixel_to_direction_fast(*px)
+            found.append((wrap_angle_rad(az - az0), el - el0, stamp_s))
+            score[((xx - (loc[0] - R)) ** 2 + (yy - (loc[1] - R)) ** 2) <= own * own] = -1.0
+        # one not found this time (hidden by a passer-by) is kept a while: forgetting it is
+        # what would let a re-lock take it
+        tol = math.radians(LOOKALIKE_DEG)
+        kept = [
+            old
+            for old in self._lookalikes
+            if stamp_s - old[2] <= LOOKALIKE_MEMORY_S
+            and all(math.hypot(old[0] - f[0], old[1] - f[1]) > tol for f in found)
+        ]
+        self._lookalikes = found + kept
+
+    def _lookalike_pixels(self) -> list[np.ndarray]:
+        """View pixels where the remembered look-alikes should be now (about the
+        prediction)."""
+        if not self._lookalikes:
+            return []
+        az0, el0 = self.lut.view.pixel_to_direction_fast(*self.b)
+        out = []
+        for daz, d_el in self._lookalike_offsets():
+            px = self.lut.view.direction_to_pixel_fast(az0 + daz, el0 + d_el)
+            if px is not None:
+                out.append(np.array(px, dtype=np.float64))
+        return out
+
+    def _is_lookalike(self, ray: np.ndarray) -> bool:
+        az0, el0 = self.lut.view.pixel_to_direction_fast(*self.b)
+        az, el = (float(v) for v in ray_to_direction(ray))
+        return any(
+            math.hypot(wrap_angle_rad(az - az0 - daz), el - el0 - d_el)
+            <= math.radians(LOOKALIKE_DEG)
+            for daz, d_el in self._lookalike_offsets()
+        )
+
+    def _lookalike_offsets(self) -> list[tuple[float, float]]:
+        """The look-alikes' offsets now: an approach spreads them as it grows the target
+        (both go as one over the range), at the growth rate of the last second tracked."""
+        t = self._now
+        out = []
+        for daz, d_el, seen in self._lookalikes:
+            k = math.exp(max(-1.0, min(1.0, self._growth_per_s * (t - seen))))
+            out.append((daz * k, d_el * k))
+        return out
+
+    def _note_size(self, stamp_s: float) -> None:
+        """Keep the last second of the designated box's size; its growth rate per second
+        (what an approach does to the target while it is hidden)."""
+        w, h = self._designated_size()
+        self._sizes.append((stamp_s, math.log(max(w * h, 1e-9)) / 2))
+        while self._sizes and stamp_s - self._sizes[0][0] > 1.0:
+            self._sizes.pop(0)
+        if len(self._sizes) >= 5 and self._sizes[-1][0] - self._sizes[0][0] > 0.3:
+            t = np.array([x[0] for x in self._sizes])
+            g = np.array([x[1] for x in self._sizes])
+            self._growth_per_s = float(np.polyfit(t - t[-1], g, 1)[0])
 
     def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
         if self.params.aligner == "ecc":
@@ -701,10 +843,9 @@ class TemplateTracker:
         centre = getattr(self.camera, "radial_centre_px", None)
         if bands and centre is not None:
             image = suppress_blooming(image, *centre, None, bands)
-        rho, sector, loc = w.best(image, self.T_u8)
-        if sector is not None and rho >= p.min_correlation:
+        rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8))
+        if sector is not None:
             s, view = sector.scale, sector.view
-            ray = sector.centre_ray(loc, self.n)
             lut = (
                 self.bank.nearest(ray)
                 if self.bank is not None
@@ -746,6 +887,20 @@ class TemplateTracker:
             status, stamp_s, math.inf, float(rho), time.perf_counter() - t0, self._window_box()
         )
         return self.state
+
+    def _wide_candidate(self, peaks):
+        """(rho, sector, ray) of the peak to try, or (best rho, None, None): none where a
+        look-alike should be; one near the prediction before a better one farther off."""
+        p = self.params
+        good = [(rho, sec, _unit(sec.centre_ray(loc, self.n))) for rho, sec, loc in peaks]
+        good = [g for g in good if g[0] >= p.min_correlation and not self._is_lookalike(g[2])]
+        best_rho = max((pk[0] for pk in peaks), default=-1.0)
+        if not good:
+            return best_rho, None, None
+        home = _unit(self.lut.view.pixel_to_ray(self.b))  # the prediction, as it moves
+        near_cos = math.cos(math.radians(p.wide_near_deg))
+        near = [g for g in good if float(g[2] @ home) >= near_cos]
+        return max(near or good, key=lambda g: g[0])
 
     # ----------------------------------------------------------------- state
     def _state(
@@ -791,6 +946,10 @@ class TemplateTracker:
             dt,
             tuple(phases),
         )
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
 
 
 def _reach(b: Band) -> tuple[int, int]:

@@ -80,11 +80,11 @@ class WideSearch:
             mx, my = lookup_maps(camera, v.pixel_to_ray(px))
             self.sectors.append(Sector(v, mx, my, scale, (w, h)))
 
-    def best(self, image: np.ndarray, template_u8: np.ndarray):
-        """(rho, sector, loc) of the best correlation peak over all sectors of a
-        (debloomed) camera image; sector None when there is none."""
+    def peaks(self, image: np.ndarray, template_u8: np.ndarray) -> list[tuple]:
+        """(rho, sector, loc) of each sector's correlation peak in a (debloomed) camera
+        image, the sector holding the search's start first."""
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
-        best = (-1.0, None, None)
+        out = []
         for sector in self.sectors:
             win = cv2.remap(
                 search_img,
@@ -95,6 +95,5 @@ class WideSearch:
             ).astype(np.float32)
             score = cv2.matchTemplate(win, template_u8, cv2.TM_CCOEFF_NORMED)
             _, rho, _, loc = cv2.minMaxLoc(score)
-            if rho > best[0]:
-                best = (rho, sector, loc)
-        return best
+            out.append((float(rho), sector, loc))
+        return out
