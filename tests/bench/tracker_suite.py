@@ -37,6 +37,9 @@ TUNE = [
     "lighting",
     "curb_drop",
     "occlusion_approach",
+    "twin_approach",
+    "twin_long_occlusion",
+    "occlusion_turn",
     "yaw_steps",
     "close_range",
 ]
