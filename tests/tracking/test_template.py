@@ -340,3 +340,19 @@ def test_tracking_through_a_glowing_bloom(tmp_path):
     s = score_rows(seq, rows)
     assert s.success_at_1_5 >= 0.7, s.success_at_1_5
     assert s.false_lock is None and rows[-1]["status"] == "tracking"
+
+
+def test_the_glow_measures_column_medians_as_nanmedian_does():
+    import warnings
+
+    from tracking.template.blooming import _column_medians
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        h, w = (int(v) for v in rng.integers(1, 40, 2))
+        values = rng.normal(size=(h, w)).astype(np.float32)
+        valid = rng.random((h, w)) > 0.3
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a column with no valid row
+            want = np.nan_to_num(np.nanmedian(np.where(valid, values, np.nan), axis=0))
+        assert np.allclose(_column_medians(values, valid), want, atol=1e-6)

@@ -13,7 +13,6 @@ is left or right of the centre, the circle about the centre where it is above or
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -86,6 +85,18 @@ def _longest_run(flags: np.ndarray, gap: int = 2) -> tuple[int, int]:
     return int(s[k]), int(e[k])
 
 
+def _column_medians(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Each column's median over its valid rows (0 where none): np.nanmedian's answer
+    without its masked-array path, which cost most of a bloomed frame."""
+    n = np.count_nonzero(valid, axis=0)
+    ordered = np.sort(np.where(valid, values, np.inf), axis=0)  # the invalid ones last
+    lo = np.maximum(n - 1, 0) // 2
+    hi = np.maximum(n, 1) // 2
+    a = np.take_along_axis(ordered, lo[None, :], axis=0)[0]
+    b = np.take_along_axis(ordered, np.minimum(hi, len(values) - 1)[None, :], axis=0)[0]
+    return np.where(n > 0, (a + b) / 2, 0.0).astype(np.float32)
+
+
 def _with_glow(image: np.ndarray, band: Band) -> Band:
     """The band with the glow about its core measured (None if there is none)."""
     H, W = image.shape[:2]
@@ -96,10 +107,7 @@ def _with_glow(image: np.ndarray, band: Band) -> Band:
         return band
     step = rows[:, 1:] - rows[:, :-1]
     clipped = (rows[:, 1:] >= SATURATED) | (rows[:, :-1] >= SATURATED) | (rows[:, 1:] <= 2)
-    step[clipped] = np.nan
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a column clipped in every row
-        d = np.nan_to_num(np.nanmedian(step, axis=0))
+    d = _column_medians(step, ~clipped)
     glow = np.zeros(g1 - g0, np.float32)
     cl, cr = band.u0 - g0, band.u1 - g0  # the core within the window
     glow[1 : cl + 1] = np.cumsum(d[:cl])  # from the far left, rising toward the core

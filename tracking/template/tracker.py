@@ -197,7 +197,6 @@ class TemplateTracker:
         self._misses = 0
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self._sizes: list[tuple[float, float]] = []  # (stamp, log designated size), recent
-        self._growth_per_s = 0.0  # d log(size) / dt over the last second tracked
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -283,7 +282,7 @@ class TemplateTracker:
             radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
             lost_for = stamp_s - self._last_good_s
             # the size it has grown to meanwhile, and a step either way
-            self.A = A0 * math.exp(max(-1.0, min(1.0, self._growth_per_s * lost_for)))
+            self.A = A0 * math.exp(max(-1.0, min(1.0, self._growth_per_s() * lost_for)))
             scales = p.recovery_scales
         scale = self._scale()
         R = self._search_samples(scale * min(scales), radius)
@@ -442,24 +441,31 @@ class TemplateTracker:
     def _lookalike_offsets(self) -> list[tuple[float, float]]:
         """The look-alikes' offsets now: an approach spreads them as it grows the target
         (both go as one over the range), at the growth rate of the last second tracked."""
-        t = self._now
+        t, rate = self._now, self._growth_per_s()
         out = []
         for daz, d_el, seen in self._lookalikes:
-            k = math.exp(max(-1.0, min(1.0, self._growth_per_s * (t - seen))))
+            k = math.exp(max(-1.0, min(1.0, rate * (t - seen))))
             out.append((daz * k, d_el * k))
         return out
 
     def _note_size(self, stamp_s: float) -> None:
-        """Keep the last second of the designated box's size; its growth rate per second
-        (what an approach does to the target while it is hidden)."""
+        """Keep the last second of the designated box's size (log, view px)."""
         w, h = self._designated_size()
         self._sizes.append((stamp_s, math.log(max(w * h, 1e-9)) / 2))
-        while self._sizes and stamp_s - self._sizes[0][0] > 1.0:
+        while stamp_s - self._sizes[0][0] > 1.0:
             self._sizes.pop(0)
-        if len(self._sizes) >= 5 and self._sizes[-1][0] - self._sizes[0][0] > 0.3:
-            t = np.array([x[0] for x in self._sizes])
-            g = np.array([x[1] for x in self._sizes])
-            self._growth_per_s = float(np.polyfit(t - t[-1], g, 1)[0])
+
+    def _growth_per_s(self) -> float:
+        """d log(size) / dt over the last second tracked (what an approach does to the
+        target while it is hidden); 0 without enough of it. Fitted only when asked."""
+        sizes = self._sizes
+        if len(sizes) < 5 or sizes[-1][0] - sizes[0][0] < 0.3:
+            return 0.0
+        n = len(sizes)
+        mt = sum(t for t, _ in sizes) / n
+        mg = sum(g for _, g in sizes) / n
+        den = sum((t - mt) ** 2 for t, _ in sizes)
+        return sum((t - mt) * (g - mg) for t, g in sizes) / den if den > 0 else 0.0
 
     def _refine(self, roi: np.ndarray, origin: np.ndarray) -> float:
         if self.params.aligner == "ecc":
