@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 ARGS ?=
 
-.PHONY: run test bench bench-drivers bench-console eval pose arm waypoints map monitor soak lint system-deps install install-test
+.PHONY: run test bench bench-drivers bench-console bench-fleet eval pose arm waypoints map monitor soak lint system-deps install install-test
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,10 @@ bench-cameras: $(VENV)/.installed-test .venv-peers/.installed
 
 bench-console: $(VENV)/.installed-test system-deps
 	$(PY) -m tests.bench.bench_console
+
+# agents in processes of their own, consoles' links, a TCP proxy between them
+bench-fleet: $(VENV)/.installed-test
+	$(PY) -m tests.bench.bench_fleet
 
 # OpenCV's contrib trackers (CSRT, KCF) live in their own venv: never beside
 # opencv-python-headless in the app's

@@ -13,7 +13,7 @@ relative to the vehicle now, gated at chi^2's 99 % (refine_ground_point): the cl
 vehicle, the better the measurement, so the vehicle stops where the operator pointed
 even when the wheels slipped. The reference is always the click's image, so errors do
 not accumulate. Odometry drift is carried as growth of the covariance, so a fresh close
-measurement wins over the stale far click. (Measured in `make waypoints`: see the README.)
+measurement wins over the stale far click. (Measured in `make waypoints`: see docs/navigation.md.)
 """
 
 from __future__ import annotations

@@ -257,7 +257,7 @@ def ten_watchers(n_watch: int = 10, samples: int = 10, viewport=(800, 600)):
     stop = threading.Event()
     loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
     loop.start()
-    estop, resume = [], []
+    estop, resume, to_zero = [], [], []
     try:
         deadline = time.monotonic() + 60
         while len(ui.server.get_clients()) < len(pages) and time.monotonic() < deadline:
@@ -272,6 +272,19 @@ def ten_watchers(n_watch: int = 10, samples: int = 10, viewport=(800, 600)):
         time.sleep(3.0)
         before = [p.evaluate(COUNT_PANORAMAS) for p in pages]
         c0, f0, t0 = session.cycles, v.sim.frame_index, time.monotonic()
+        work = []  # glass-to-command of the cycles while ten pages watch
+        sampler_stop = threading.Event()
+
+        def sample() -> None:
+            last = None
+            while not sampler_stop.wait(0.02):
+                snap = session.snapshot
+                if snap is not None and snap is not last:
+                    work.append(snap.glass_to_command_s)
+                    last = snap
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
         ctrl = pages[0]
         ctrl.evaluate(STAMP_PRESSES)  # the page's own time of each press (epoch ms)
         for _ in range(samples):
@@ -284,15 +297,23 @@ def ten_watchers(n_watch: int = 10, samples: int = 10, viewport=(800, 600)):
                 while session.estopped != want and time.monotonic() - t < 10:
                     time.sleep(0.0005)
                 done_s = time.time()
+                if want:  # and on to the base: its command in force is zero
+                    while not v.sim.last_command.is_zero and time.monotonic() - t < 10:
+                        time.sleep(0.0005)
+                    zero_s = time.time()
                 pressed_ms = ctrl.evaluate(f"() => window.__pressed[{name!r}]")
                 out.append(done_s - pressed_ms / 1000.0)
+                if want:
+                    to_zero.append(zero_s - pressed_ms / 1000.0)
                 time.sleep(0.3)
         dt = time.monotonic() - t0
+        sampler_stop.set()
+        sampler.join(timeout=1)
         received = [
             (p.evaluate(COUNT_PANORAMAS) - b) / dt for p, b in zip(pages, before, strict=True)
         ]
         cycles, frames = session.cycles - c0, v.sim.frame_index - f0
-        return estop, resume, received, cycles, frames, dt
+        return estop, resume, to_zero, work, received, cycles, frames, dt
     finally:
         stop.set()
         loop.join(timeout=3)
@@ -316,7 +337,38 @@ def row(name, xs):
     return f"| {name} | {len(a)} | {p50:.2f} | {p95:.2f} | {a.max():.2f} |"
 
 
-def main() -> int:
+def print_ten_watchers() -> None:
+    estop, resume, to_zero, work, received, cycles, frames, dt = ten_watchers()
+    print("\n### Ten watching pages and one controller (800 x 600 windows, one machine)\n")
+    print("| measure | p50 | p99 | max |")
+    print("|---|---|---|---|")
+    for name, xs in (
+        ("E-STOP click to the latch (ms)", estop),
+        ("E-STOP click to a zero command at the base (ms)", to_zero),
+        ("Resume click to the release (ms)", resume),
+        ("glass-to-command of the loop's cycles meanwhile (ms)", work),
+    ):
+        a = np.asarray(xs) * 1000
+        print(
+            f"| {name} | {np.percentile(a, 50):.1f} | {np.percentile(a, 99):.1f} | {a.max():.1f} |"
+        )
+    print(
+        f"\nPanorama updates received per page and second: {' / '.join(f'{r:.1f}' for r in received)}"
+    )
+    print(
+        f"The loop: {cycles} cycles for {frames} camera frames in {dt:.1f} s ({frames - cycles} frames missed)"
+    )
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ten-only", action="store_true", help="only the ten watching pages")
+    a = ap.parse_args(argv)
+    if a.ten_only:
+        print_ten_watchers()
+        return 0
     print("\n### Glass-to-command latency, loopback servo (ms; target p95 <= 30)\n")
     print("| setting | cycles | p50 | p95 | max |")
     print("|---|---|---|---|---|")
@@ -335,24 +387,7 @@ def main() -> int:
         print(period_row("one page", *loop_under_pages(1, 1.0)))
         print(period_row("one page, its CPU slowed 20x", *loop_under_pages(1, 20.0)))
         print(period_row("four pages, the first slowed 20x", *loop_under_pages(4, 20.0)))
-        estop, resume, received, cycles, frames, dt = ten_watchers()
-        print("\n### Ten watching pages and one controller (800 x 600 windows, one machine)\n")
-        print("| measure | p50 | p99 | max |")
-        print("|---|---|---|---|")
-        for name, xs in (
-            ("E-STOP click to the latch (ms)", estop),
-            ("Resume click to the release (ms)", resume),
-        ):
-            a = np.asarray(xs) * 1000
-            print(
-                f"| {name} | {np.percentile(a, 50):.0f} | {np.percentile(a, 99):.0f} | {a.max():.0f} |"
-            )
-        print(
-            f"\nPanorama updates received per page and second: {' / '.join(f'{r:.1f}' for r in received)}"
-        )
-        print(
-            f"The loop: {cycles} cycles for {frames} camera frames in {dt:.1f} s ({frames - cycles} frames missed)"
-        )
+        print_ten_watchers()
         print("\n### Panorama frames per second at the pages (the console draws 10 a second)\n")
         print("| pages | window | panorama updates received / s | frames rendered / s |")
         print("|---|---|---|---|")

@@ -220,7 +220,7 @@ def test_stereo_rig_from_coplanar_posit_is_consistent():
     """The 13 left/right pairs are one rigid stereo rig: the left -> right transform
     found from each pair's two poses must hardly change. Against SQPnP on the same
     corners. POSIT, not a least-squares estimator, scatters more (measured 1.33x in
-    rotation, 1.23x in translation: over the 1.2x goal, README); refined, as SQPnP."""
+    rotation, 1.23x in translation: over the 1.2x goal, docs/pose.md); refined, as SQPnP."""
     photos = _photographs()
     solvers = {
         "sqpnp": _sqpnp,

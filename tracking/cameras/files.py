@@ -71,7 +71,7 @@ def load_camera(
 
 
 def mounted(camera: Camera, rpy_deg: tuple[float, float, float]) -> Camera:
-    """The camera at a mount (roll, pitch, yaw degrees; README, "Camera models")."""
+    """The camera at a mount (roll, pitch, yaw degrees; docs/cameras.md, "Models")."""
     if not any(rpy_deg):
         return camera
     if isinstance(camera, MountedCamera):

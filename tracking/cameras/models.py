@@ -224,7 +224,7 @@ Camera = UnifiedCamera | PinholeCamera | MountedCamera
 
 def camera_from_dict(d: dict) -> Camera:
     """Camera model from a camera.json dictionary (the sequence format's unified, pinhole,
-    mei and equirectangular, and the README's other models); CameraModelError on
+    mei and equirectangular, and the other models of docs/cameras.md); CameraModelError on
     anything malformed or unknown, naming what is supported."""
     if not isinstance(d, dict):
         raise CameraModelError("camera.json must hold an object")

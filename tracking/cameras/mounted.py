@@ -201,7 +201,7 @@ class MountedCamera:
 
     @classmethod
     def from_dict(cls, d: dict) -> MountedCamera:
-        """From camera.json (README, "Camera models"): the optical model's parameters,
+        """From camera.json (docs/cameras.md, "Models"): the optical model's parameters,
         optional "mount" {"frame", "rpy_deg"}, elevation limits and valid circle."""
         from tracking.cameras.optical import OPTICAL_MODELS
 

@@ -7,7 +7,7 @@ optical axis), each reduced to two functions:
 plus `width`, `height` and `valid_mask()` (the pixels that lift to rays the model images:
 its domain, and the mirror rim or the fisheye circle when the model bounds one).
 Pixel centres at integers; u along columns, v along rows. The formulas and their domains,
-and the files that hold each model, are in the README ("Camera models").
+and the files that hold each model, are in docs/cameras.md ("Models").
 
 - MeiCamera: the unified model with radial-tangential distortion (cv2.omnidir, Kalibr
   omni-radtan; xi = 1 and no distortion is the paraboloid of the sequence format)
@@ -189,7 +189,7 @@ class OpticalCamera:
     wraps_u = False  # the frame's left and right edges meet (a 360-degree camera)
 
     def to_dict(self) -> dict:
-        """The model's parameters under their standard names (README, "Camera models")."""
+        """The model's parameters under their standard names (docs/cameras.md, "Models")."""
         d: dict = {"model": self.MODEL}
         for f in fields(self):
             v = getattr(self, f.name)
