@@ -25,7 +25,7 @@ from collections import Counter
 
 import zenoh
 
-from app.fleet import keys
+from app.fleet import keys, zconfig
 from app.fleet.codec import (
     info_to_json,
     jpeg,
@@ -34,7 +34,6 @@ from app.fleet.codec import (
     snapshot_to_json,
     view_to_json,
 )
-from app.fleet.zconfig import endpoint, fleet_config, open_session, shown
 from app.session.intents import EStop, Heartbeat, ReleaseControl, TakeControl
 from app.session.link import LocalLink
 from tracking.errors import ConfigError, OmniteleopError
@@ -259,14 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_camera_arguments(p)
     p.add_argument("--id", required=True, help="the vehicle's name in the fleet's keys")
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="listen, e.g. tcp/0.0.0.0:7447")
-    g.add_argument("--zenoh-connect", metavar="ENDPOINT", help="connect, e.g. tcp/router:7447")
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help="a Zenoh configuration (JSON5): TLS certificates, access control (docs/fleet.md)",
-    )
+    zconfig.add_arguments(p, "listen, e.g. tcp/0.0.0.0:7447", "connect, e.g. tcp/router:7447")
     p.add_argument(
         "--deadman",
         type=float,
@@ -303,9 +295,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--panorama-rate must be a finite number > 0")
         if not (args.intent_ttl > 0 and math.isfinite(args.intent_ttl)):
             raise ConfigError("--intent-ttl must be a finite number > 0 s")
-        listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
-        connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
-        conf = fleet_config(listen, connect, args.zenoh_config)
+        conf, connect = zconfig.config_from_args(args)
     except (ValueError, OmniteleopError) as exc:
         print(f"omniteleop agent: error: {exc}", file=sys.stderr)
         return 2
@@ -326,16 +316,14 @@ def main(argv: list[str] | None = None) -> int:
         session = Session(
             vehicle, camera, speed_limit_m_s=args.speed_limit, control=gate, name=args.id
         )
-        if connect:  # a client waits for its endpoint: say so, or it looks hung
-            print(f"omniteleop agent: connecting to {shown(connect[0])} (waiting)", flush=True)
-        z = open_session(conf)
+        z = zconfig.open_session(conf, connect, "omniteleop agent")
         agent = Agent(
             session, z, args.id, panorama_hz=args.panorama_rate, intent_ttl_s=args.intent_ttl
         )
         stop = threading.Event()
         loop = threading.Thread(target=session.run, args=(stop,), name="control", daemon=True)
         loop.start()
-        where = shown(args.zenoh_listen or args.zenoh_connect)
+        where = zconfig.shown(args.zenoh_listen or args.zenoh_connect)
         print(f"omniteleop agent: {args.id} ({args.vehicle}) on {where}", flush=True)
         print(f"omniteleop agent: session token (needed to take control): {gate.token}", flush=True)
         wait_for_the_end(stop, loop.is_alive)

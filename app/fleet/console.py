@@ -21,9 +21,8 @@ from dataclasses import dataclass
 import zenoh
 
 from app.console.page import OperatorUI
-from app.fleet import keys
+from app.fleet import keys, zconfig
 from app.fleet.remote import RemoteLink, VehicleUnreachable
-from app.fleet.zconfig import endpoint, fleet_config, open_session, shown
 from app.web.page import Page
 from tracking.errors import OmniteleopError
 
@@ -155,14 +154,7 @@ class FleetConsole:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="omniteleop console", description=__doc__.split("\n")[0])
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--zenoh-connect", metavar="ENDPOINT", help="e.g. tcp/robot.local:7447")
-    g.add_argument("--zenoh-listen", metavar="ENDPOINT", help="agents connect here instead")
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help="a Zenoh configuration (JSON5): TLS certificates, access control (docs/fleet.md)",
-    )
+    zconfig.add_arguments(p, "agents connect here instead", "e.g. tcp/robot.local:7447")
     p.add_argument("--host", default="127.0.0.1", help="address the pages bind (%(default)s)")
     p.add_argument("--port", type=int, default=8080, help="the index page; vehicles from +1")
     p.add_argument("--name", default=None, help="this console's name (operators are name/page-N)")
@@ -176,13 +168,9 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
-        listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
-        connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
-        conf = fleet_config(listen, connect, args.zenoh_config)
+        conf, connect = zconfig.config_from_args(args)
         tls = tls_from_args(args)
-        if connect:  # a client waits for its endpoint: say so, or it looks hung
-            print(f"omniteleop console: connecting to {shown(connect[0])} (waiting)", flush=True)
-        z = open_session(conf)
+        z = zconfig.open_session(conf, connect, "omniteleop console")
     except (ValueError, OmniteleopError) as exc:
         print(f"omniteleop console: error: {exc}", file=sys.stderr)
         return 2

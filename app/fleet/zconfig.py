@@ -6,6 +6,7 @@ Facts behind each setting: shared/notes/zenoh-fleet.md and docs/fleet.md."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -63,9 +64,14 @@ def endpoint(text: str) -> str:
     return t
 
 
-def open_session(conf: zenoh.Config) -> zenoh.Session:
+def open_session(
+    conf: zenoh.Config, connect: str | None = None, who: str = "omniteleop"
+) -> zenoh.Session:
     """zenoh.open, its errors (a certificate that does not load, a port taken) as a
-    ConfigError that says what failed."""
+    ConfigError that says what failed. A client waits for its endpoint: it says so first,
+    or it would look hung."""
+    if connect:
+        print(f"{who}: connecting to {shown(connect)} (waiting)", flush=True)
     try:
         return zenoh.open(conf)
     except Exception as exc:  # zenoh's ZError
@@ -75,3 +81,23 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
 def shown(ep: str) -> str:
     """An endpoint as it may be printed: without its #-options (certificate paths)."""
     return ep.split("#", 1)[0]
+
+
+def add_arguments(p: argparse.ArgumentParser, listen_help: str, connect_help: str) -> None:
+    """--zenoh-listen | --zenoh-connect (one of them), and --zenoh-config."""
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--zenoh-listen", metavar="ENDPOINT", help=listen_help)
+    g.add_argument("--zenoh-connect", metavar="ENDPOINT", help=connect_help)
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh configuration (JSON5): TLS certificates, access control (docs/fleet.md)",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> tuple[zenoh.Config, str | None]:
+    """The configuration those options ask for, and the endpoint connected to (None when
+    listening); ValueError for a bad endpoint or file."""
+    listen = [endpoint(args.zenoh_listen)] if args.zenoh_listen else None
+    connect = [endpoint(args.zenoh_connect)] if args.zenoh_connect else None
+    return fleet_config(listen, connect, args.zenoh_config), (connect[0] if connect else None)

@@ -139,7 +139,12 @@ def fleet_rows(n: int, rate: str, seconds: float) -> list[str]:
     try:
         for i in range(n):
             agents.append(
-                _AgentToHub(f"car-{i}", f"tcp/127.0.0.1:{hub}", f"sim://skid-steer?rate_hz={rate}")
+                AgentProcess(
+                    f"car-{i}",
+                    "--vehicle",
+                    f"sim://skid-steer?rate_hz={rate}",
+                    connect=f"tcp/127.0.0.1:{hub}",
+                )
             )
         assert wait_for(lambda: len(console.vehicles) == n, 60), list(console.vehicles)
         time.sleep(3.0)
@@ -171,49 +176,6 @@ def fleet_rows(n: int, rate: str, seconds: float) -> list[str]:
             a.stop()
         console.close()
         z.close()
-
-
-class _AgentToHub(AgentProcess):
-    """An agent connecting to the console's listening session (many vehicles, one hub)."""
-
-    def __init__(self, vehicle_id: str, hub: str, vehicle: str) -> None:
-        import re
-        import subprocess
-        import sys
-        import threading
-
-        from tests.drivers.helpers import ROOT
-
-        self.id = vehicle_id
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "app",
-                "agent",
-                "--id",
-                vehicle_id,
-                "--vehicle",
-                vehicle,
-                "--zenoh-connect",
-                hub,
-            ],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.pid = self.proc.pid
-        self._out = []
-        for line in self.proc.stdout:
-            self._out.append(line)
-            m = re.search(r"session token \(needed to take control\): (\S+)", line)
-            if m:
-                self.token = m.group(1)
-                break
-        threading.Thread(target=self._drain, daemon=True).start()
 
 
 def main(argv=None) -> int:

@@ -2,50 +2,21 @@
 serves its page, the page unlocks control with the agent's token, and its E-STOP latches
 the agent over Zenoh."""
 
-import os
 import re
-import subprocess
-import sys
-import threading
 import time
 
 import pytest
 
 from tests.browser.console import ARGS, CHROMIUM
-from tests.drivers.helpers import ROOT, wait_for
-from tests.fleet.helpers import AgentProcess, console_link
+from tests.drivers.helpers import wait_for
+from tests.fleet.helpers import AgentProcess, OmniteleopProcess, console_link
 
 pytestmark = [pytest.mark.browser, pytest.mark.fleet]
 
 
-class ConsoleProcess:
+class ConsoleProcess(OmniteleopProcess):
     def __init__(self, endpoint: str) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "app",
-                "console",
-                "--zenoh-connect",
-                endpoint,
-                "--port",
-                "0",
-                "--name",
-                "desk",
-            ],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines: list[str] = []
-        threading.Thread(target=self._drain, daemon=True).start()
-
-    def _drain(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line)
+        super().__init__("console", "--zenoh-connect", endpoint, "--port", "0", "--name", "desk")
 
     def url_of(self, vehicle: str) -> str | None:
         for line in self.lines:
@@ -53,15 +24,6 @@ class ConsoleProcess:
             if m:
                 return m.group(1)
         return None
-
-    def stop(self) -> int:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        return self.proc.returncode
 
 
 def test_the_fleet_console_serves_the_vehicle_and_its_estop_reaches_the_agent(tmp_path):

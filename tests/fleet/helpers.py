@@ -1,5 +1,6 @@
-"""The fleet's pieces for tests: an agent in its own process, a console's link in this
-one (its own Zenoh session), an operator that keeps its heartbeat going."""
+"""The fleet's pieces for tests: an agent (or any omniteleop command) in its own process,
+a console's link in this one (its own Zenoh session), an operator that keeps its
+heartbeat going."""
 
 from __future__ import annotations
 
@@ -19,58 +20,40 @@ from app.session.intents import Heartbeat
 from tests.drivers.helpers import ROOT, free_port, wait_for
 
 
-class AgentProcess:
-    """`omniteleop agent` in a process of its own, listening on a free port."""
+class OmniteleopProcess:
+    """`python -m app ARGS...` in a process of its own, its output kept; with `ready`, the
+    constructor waits for a line matching it (self.ready: the match)."""
 
-    def __init__(self, vehicle_id: str = "rover-1", *args: str, scheme: str = "tcp") -> None:
-        self.id = vehicle_id
-        self.port = free_port()
-        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+    def __init__(self, *args: str, ready: str | None = None, timeout_s: float = 60.0) -> None:
         self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "app",
-                "agent",
-                "--id",
-                vehicle_id,
-                "--zenoh-listen",
-                self.endpoint,
-                *args,
-            ],
+            [sys.executable, "-m", "app", *args],
             cwd=ROOT,
-            env=env,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
-        lines = []
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
+        self.pid = self.proc.pid
+        self.lines: list[str] = []
+        self.ready = None
+        deadline = time.monotonic() + timeout_s
+        while ready is not None and self.ready is None and time.monotonic() < deadline:
             line = self.proc.stdout.readline()
             if not line:
                 break
-            lines.append(line)
-            m = re.search(r"session token \(needed to take control\): (\S+)", line)
-            if m:
-                self.token = m.group(1)
-                break
-        else:
+            self.lines.append(line)
+            self.ready = re.search(ready, line)
+        if ready is not None and self.ready is None:
             self.proc.kill()
-            raise RuntimeError("the agent did not start:\n" + "".join(lines))
-        if not hasattr(self, "token"):
-            self.proc.kill()
-            raise RuntimeError("the agent did not start:\n" + "".join(lines))
-        self._out: list[str] = lines
+            raise RuntimeError(f"{args[0]} did not start:\n" + "".join(self.lines))
         threading.Thread(target=self._drain, daemon=True).start()
 
     def _drain(self) -> None:
         for line in self.proc.stdout:
-            self._out.append(line)
+            self.lines.append(line)
 
     def output(self) -> str:
-        return "".join(self._out)
+        return "".join(self.lines)
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -81,6 +64,28 @@ class AgentProcess:
                 self.proc.kill()
                 self.proc.wait()
         return self.proc.returncode
+
+
+class AgentProcess(OmniteleopProcess):
+    """`omniteleop agent` in a process of its own: listening on a free port, or with
+    `connect` connecting to that endpoint (a console's hub); its session token kept."""
+
+    def __init__(
+        self, vehicle_id: str = "rover-1", *args: str, scheme: str = "tcp", connect: str = ""
+    ) -> None:
+        self.id = vehicle_id
+        self.port = free_port()
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
+        where = ["--zenoh-connect", connect] if connect else ["--zenoh-listen", self.endpoint]
+        super().__init__(
+            "agent",
+            "--id",
+            vehicle_id,
+            *where,
+            *args,
+            ready=r"session token \(needed to take control\): (\S+)",
+        )
+        self.token = self.ready.group(1)
 
 
 @contextlib.contextmanager
