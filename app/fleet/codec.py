@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from dataclasses import asdict
 
 import cv2
 import numpy as np
@@ -79,17 +80,6 @@ def view_from_json(d: dict | None) -> VirtualView | None:
     )
 
 
-def _pose(p: Pose) -> dict:
-    return {
-        "x_m": p.x_m,
-        "y_m": p.y_m,
-        "z_m": p.z_m,
-        "roll_rad": p.roll_rad,
-        "pitch_rad": p.pitch_rad,
-        "yaw_rad": p.yaw_rad,
-    }
-
-
 def _pose_from(d: dict) -> Pose:
     return Pose(*(float(d[k]) for k in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")))
 
@@ -139,7 +129,7 @@ def _telemetry(t: Telemetry | None) -> dict | None:
         return None
     return {
         "stamp_s": t.stamp_s,
-        "pose": _pose(t.pose),
+        "pose": asdict(t.pose),
         "forward_m_s": _f(t.forward_m_s),
         "yaw_rate_rad_s": _f(t.yaw_rate_rad_s),
         "lateral_m_s": _f(t.lateral_m_s),
@@ -189,7 +179,7 @@ def _nav(n: NavView | None) -> dict | None:
     if n is None:
         return None
     return {
-        "pose": _pose(n.pose),
+        "pose": asdict(n.pose),
         "waypoints": [
             {
                 "number": w.number,

@@ -339,12 +339,7 @@ class SessionRecorder:
                 stamp,
                 {
                     "stamp_s": _finite(t.stamp_s),
-                    "x_m": p.x_m,
-                    "y_m": p.y_m,
-                    "z_m": p.z_m,
-                    "roll_rad": p.roll_rad,
-                    "pitch_rad": p.pitch_rad,
-                    "yaw_rad": p.yaw_rad,
+                    **dataclasses.asdict(p),  # x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad
                     "forward_m_s": _finite(t.forward_m_s),
                     "yaw_rate_rad_s": _finite(t.yaw_rate_rad_s),
                     "lateral_m_s": _finite(t.lateral_m_s),
