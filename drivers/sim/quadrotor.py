@@ -1,9 +1,10 @@
 """A kinematic quadrotor: body-frame velocity and yaw-rate setpoints with limits.
 
 Not an aerodynamic model: velocities approach their setpoints under acceleration limits,
-and the body tilts the way a multirotor must to produce that acceleration (accelerating
-forward pitches the nose down, REP-103 positive pitch). It takes off, lands (and
-disarms on touch-down, as autopilots do) and refuses velocity setpoints on the ground.
+and the body tilts, with its attitude loop's lag, the way a multirotor must to produce
+that acceleration (accelerating forward pitches the nose down, REP-103 positive pitch).
+It takes off, lands (and disarms on touch-down, as autopilots do) and refuses velocity
+setpoints on the ground.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ class QuadrotorParams:
     max_yaw_accel_rad_s2: float = 4.0
     rest_height_m: float = 0.15  # body origin (camera) above the ground when landed
     max_altitude_m: float = 50.0
+    # the attitude loop's lag: the tilt follows the one its acceleration needs, first order
+    # (a velocity step does not flip the body in one frame)
+    attitude_time_constant_s: float = 0.2
 
     def capabilities(self, command_timeout_s: float) -> Capabilities:
         return Capabilities(
@@ -85,6 +89,11 @@ def takeoff(s: QuadrotorState, alt_m: float, p: QuadrotorParams) -> QuadrotorSta
     if not (math.isfinite(alt_m) and 0.3 <= alt_m <= p.max_altitude_m):
         raise ValueError(f"takeoff altitude must be in [0.3, {p.max_altitude_m}] m")
     return replace(s, phase="takeoff", target_alt_m=float(alt_m))
+
+
+def airborne(s: QuadrotorState, alt_m: float) -> QuadrotorState:
+    """Armed and holding alt_m above the ground: a recording that starts in flight."""
+    return replace(s, z_m=float(alt_m), armed=True, phase="flying", target_alt_m=float(alt_m))
 
 
 def land(s: QuadrotorState) -> QuadrotorState:
@@ -145,6 +154,9 @@ def step_quadrotor(
                 armed=False,
             )
     yaw = s.yaw_rad + wr * dt_s
+    follow = 1.0 - math.exp(-dt_s / p.attitude_time_constant_s)
+    roll = s.roll_rad + follow * (-math.atan2(a_left, GRAVITY_M_S2) - s.roll_rad)
+    pitch = s.pitch_rad + follow * (math.atan2(a_fwd, GRAVITY_M_S2) - s.pitch_rad)
     return QuadrotorState(
         s.x_m + 0.5 * (s.vx_m_s + vx) * dt_s,
         s.y_m + 0.5 * (s.vy_m_s + vy) * dt_s,
@@ -154,8 +166,8 @@ def step_quadrotor(
         vy,
         vz,
         wr,
-        -math.atan2(a_left, GRAVITY_M_S2),
-        math.atan2(a_fwd, GRAVITY_M_S2),
+        roll,
+        pitch,
         armed,
         phase,
         s.target_alt_m,

@@ -1,6 +1,7 @@
 """python -m drivers.sim.record SCENARIO OUTDIR [--duration S]
 
-Drives a scenario's script and writes a sequence in the shared format with exact
+Drives a scenario's script (a skid-steer on the ground, or a quadrotor in flight, banking
+as it accelerates) and writes a sequence in the shared format with exact
 ground truth: the designated box's centre and corners are back-projected onto the
 target's own plane at the init frame, then followed geometrically every frame.
 """
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.sim.quadrotor import airborne
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import Surface, WorldError
@@ -58,8 +60,12 @@ def record(
         # the format's vehicle frame has its origin at the camera's viewpoint
         raise ConfigError(f"scenario {scenario.name}: sequences need an identity camera mount")
     sim = Simulation(scenario)
+    if scenario.body == "quadrotor":
+        sim.apply(lambda s: airborne(s, scenario.flight_altitude_m))
     target = sim.world.surface(scenario.target)
     init, points = init_for_target(sim, target, scenario.init_box_margin_px)
+    if not sim.visible(points[0]):
+        raise ConfigError(f"scenario {scenario.name}: {target.name} is hidden at the start")
     writer = SequenceWriter(outdir, scenario.camera, init)
     n = int(round((duration_s or scenario.duration_s) * scenario.rate_hz)) + 1
     try:

@@ -20,11 +20,16 @@ from tracking.frames import Pose
 
 @dataclass(frozen=True)
 class ImagingEffects:
-    """What the sensor adds: noise (grey levels), global gain, blooming."""
+    """What the sensor adds: noise (grey levels), global gain, blooming; and what a cheaper
+    camera adds: motion blur (the turn swept during the exposure, about the image centre),
+    a response curve (out = 255 (in / 255)^gamma) and JPEG compression (quality 1-100)."""
 
     noise_std: float = 2.0
     gain: float = 1.0
     blooming: bool = True
+    blur_deg: float = 0.0
+    gamma: float = 1.0
+    jpeg_quality: int = 0  # 0: none
 
 
 _MAP_COLS = 512  # remap maps are 2-D: the ground pixels go through in rows this long
@@ -81,6 +86,8 @@ class RayCaster:
         if self.world.sun_direction is not None:
             bloom = self._sun(R_cw, depth, img, effects.blooming)
         out = img
+        if effects.blur_deg:
+            out = self._turn_blur(img, effects.blur_deg)
         if effects.gain != 1.0:
             out = cv2.convertScaleAbs(img, alpha=effects.gain)
         if effects.noise_std > 0:
@@ -91,7 +98,27 @@ class RayCaster:
         out = cv2.multiply(out, self._mask_u8)
         if bloom is not None:  # a CCD smears the charge along the column
             self._bloom(out, *bloom)
+        if effects.gamma != 1.0:
+            curve = 255.0 * (np.arange(256) / 255.0) ** effects.gamma
+            out = cv2.LUT(out, np.clip(np.round(curve), 0, 255).astype(np.uint8))
+        if effects.jpeg_quality:
+            ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
+            out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
         return out
+
+    def _turn_blur(self, img: np.ndarray, sweep_deg: float, samples: int = 5) -> np.ndarray:
+        """The image averaged over a turn of sweep_deg about the principal point (an
+        upward omnicam's yaw), as an exposure that lasts while the vehicle turns."""
+        cam = self.camera
+        centre = (
+            float(getattr(cam, "cx", img.shape[1] / 2)),
+            float(getattr(cam, "cy", img.shape[0] / 2)),
+        )
+        acc = np.zeros(img.shape, np.float32)
+        for a in np.linspace(-sweep_deg / 2, sweep_deg / 2, samples):
+            M = cv2.getRotationMatrix2D(centre, float(a), 1.0)
+            acc += cv2.warpAffine(img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR)
+        return (acc / samples + 0.5).astype(np.uint8)
 
     def _bloom(self, out: np.ndarray, u0: int, u1: int, v_sun: int) -> None:
         w = self.world

@@ -16,6 +16,7 @@ from tracking.cameras import Camera, UnifiedCamera, camera_from_dict
 from tracking.frames import Pose
 
 SCENARIO_DIR = STATIC_DIR / "scenarios"
+BODIES = ("skid-steer", "quadrotor")
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,16 @@ class Scenario:
     camera_height_m: float
     camera_mount: Pose = Pose()  # camera in the vehicle frame; identity for the omnicam
     init_box_margin_px: float = 0.0  # recorded designations: box around the target + this
+    # the recorder's body: "skid-steer" on the ground, or "quadrotor" flying from the start
+    # at flight_altitude_m above the ground, accelerating at most max_accel_m_s2 (its bank
+    # is atan(acceleration / g): 1.7 m/s^2 banks 10 degrees)
+    body: str = "skid-steer"
+    flight_altitude_m: float = 1.5
+    max_accel_m_s2: float | None = None
+    # a cheaper camera: exposure (s; the turn during it blurs), response gamma, JPEG quality
+    exposure_s: float = 0.0
+    gamma: float = 1.0
+    jpeg_quality: int = 0
 
     def scripted_command(self, t_s: float) -> VelocityCommand | None:
         for step in self.script:
@@ -120,8 +131,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                     float(s["until_s"]),
                     VelocityCommand(
                         float(s.get("forward_m_s", 0.0)),
-                        0.0,
-                        0.0,
+                        float(s.get("lateral_m_s", 0.0)),
+                        float(s.get("vertical_m_s", 0.0)),
                         math.radians(float(s.get("yaw_rate_deg_s", 0.0))),
                     ),
                 )
@@ -131,6 +142,24 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         duration = float(data.get("duration_s", 20.0))
         if not (0 < rate <= 1000 and 0 < duration < 1e6):
             raise WorldError(f"scenario {p}: rate_hz and duration_s must be positive")
+        vehicle = data.get("vehicle", {})
+        body = str(vehicle.get("body", "skid-steer"))
+        if body not in BODIES:
+            raise WorldError(f"scenario {p}: vehicle body must be one of {BODIES}, got {body!r}")
+        altitude = float(vehicle.get("altitude_m", 1.5))
+        accel = vehicle.get("max_accel_m_s2")
+        if not 0.3 <= altitude <= 50 or (accel is not None and not 0 < float(accel) <= 20):
+            raise WorldError(
+                f"scenario {p}: vehicle altitude_m must be in [0.3, 50] m and "
+                "max_accel_m_s2 in (0, 20]"
+            )
+        exposure, gamma = float(data.get("exposure_s", 0.0)), float(data.get("gamma", 1.0))
+        jpeg = int(data.get("jpeg_quality", 0))
+        if not (0 <= exposure <= 0.5 and 0.2 <= gamma <= 5 and 0 <= jpeg <= 100):
+            raise WorldError(
+                f"scenario {p}: exposure_s must be in [0, 0.5] s, gamma in [0.2, 5] and "
+                "jpeg_quality in [0, 100]"
+            )
         return Scenario(
             name=str(data.get("name", p.stem)),
             world=world,
@@ -147,6 +176,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             camera_height_m=float(data.get("camera_height_m", 0.6)),
             camera_mount=_mount(data.get("camera_mount")),
             init_box_margin_px=float(data.get("init_box_margin_px", 0.0)),
+            body=body,
+            flight_altitude_m=altitude,
+            max_accel_m_s2=None if accel is None else float(accel),
+            exposure_s=exposure,
+            gamma=gamma,
+            jpeg_quality=jpeg,
         )
     except WorldError:
         raise

@@ -14,10 +14,21 @@ import numpy as np
 from drivers.base import STOP, RangeScan, VelocityCommand
 from drivers.odometry import Odometry2D
 from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
+from drivers.sim.quadrotor import QuadrotorBody, QuadrotorParams
 from drivers.sim.range_sensor import PlanarScanner
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import Scenario
 from tracking.frames import Pose, ray_to_direction
+
+
+def body_for(kind: str, scenario: Scenario) -> SkidSteerBody | QuadrotorBody:
+    """The simulated body of that kind ("skid-steer" or "quadrotor") for a scenario."""
+    if kind == "quadrotor":
+        accel = scenario.max_accel_m_s2
+        return QuadrotorBody(
+            QuadrotorParams() if accel is None else QuadrotorParams(max_accel_m_s2=accel)
+        )
+    return SkidSteerBody(SkidSteerParams(camera_height_m=scenario.camera_height_m))
 
 
 class Simulation:
@@ -35,10 +46,10 @@ class Simulation:
     ) -> None:
         self.scenario = scenario
         self.world = scenario.world
-        # the body: SkidSteerBody (default) or QuadrotorBody; anything with initial/step/pose
-        self.body = body or SkidSteerBody(
-            params or SkidSteerParams(camera_height_m=scenario.camera_height_m)
-        )
+        # the body: the scenario's (skid-steer by default) or any with initial/step/pose
+        if body is None and params is not None:
+            body = SkidSteerBody(params)
+        self.body = body or body_for(scenario.body, scenario)
         self.params = self.body.params
         self.dt_s = 1.0 / scenario.rate_hz
         self.command_timeout_s = command_timeout_s
@@ -161,7 +172,10 @@ class Simulation:
 
     def render(self) -> np.ndarray:
         s = self.scenario
-        fx = ImagingEffects(noise_std=s.noise_std, gain=s.gain(self.t_s), blooming=s.blooming)
+        blur = math.degrees(abs(self.state.yaw_rate_rad_s)) * s.exposure_s
+        fx = ImagingEffects(
+            s.noise_std, s.gain(self.t_s), s.blooming, blur, s.gamma, s.jpeg_quality
+        )
         return self.renderer.render(self.camera_pose(), self.t_s, fx)
 
     def camera_pose(self) -> Pose:

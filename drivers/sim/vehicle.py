@@ -11,10 +11,8 @@ from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.cameras.source import CameraSource, Frame
 from drivers.errors import CommandRejectedError, VehicleNotAvailableError
 from drivers.sim import quadrotor as quad
-from drivers.sim.kinematics import SkidSteerBody, SkidSteerParams
-from drivers.sim.quadrotor import QuadrotorBody, QuadrotorParams
 from drivers.sim.scenario import Scenario, load_scenario
-from drivers.sim.simulation import Simulation
+from drivers.sim.simulation import Simulation, body_for
 from tracking.cameras import PinholeCamera
 from tracking.errors import ConfigError
 from tracking.frames import Pose
@@ -76,10 +74,7 @@ class SimVehicle(Vehicle):
             sc = replace(sc, camera=FORWARD_PINHOLE, camera_mount=Pose())
         elif camera != "omni":
             raise ConfigError(f"sim://{body}: camera must be omni or forward, got {camera!r}")
-        if body == "quadrotor":
-            model = QuadrotorBody(QuadrotorParams())
-        else:
-            model = SkidSteerBody(SkidSteerParams(camera_height_m=sc.camera_height_m))
+        model = body_for(body, sc)
         self.sim = Simulation(
             sc, command_timeout_s=command_timeout_s, seed=seed, body=model, slip=slip
         )

@@ -42,6 +42,9 @@ TUNE = [
     "occlusion_turn",
     "yaw_steps",
     "close_range",
+    "quad_bank_yaw",
+    "quad_weave_occluded",
+    "pole_linger",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -1,5 +1,6 @@
 """The loopback simulator: rendering, blooming, noise, kinematics, terrain, safety."""
 
+import json
 import math
 
 import numpy as np
@@ -12,12 +13,14 @@ from drivers.sim.kinematics import (
     body_pose_on_terrain,
     step_skid_steer,
 )
+from drivers.sim.record import record
 from drivers.sim.render import ImagingEffects, RayCaster
 from drivers.sim.scenario import load_scenario
 from drivers.sim.simulation import Simulation
 from drivers.sim.world import WorldError, load_world, world_from_dict
 from tracking.cameras import PinholeCamera, UnifiedCamera
 from tracking.errors import ConfigError
+from tracking.evaluation.sequence import load_sequence
 from tracking.frames import Pose
 
 
@@ -142,6 +145,14 @@ def test_bad_world_and_scenario_files(tmp_path):
         world_from_dict({"boxes": [{"center": [0, 0], "size": [1, 1, 1], "texture": "nope.png"}]})
     with pytest.raises(WorldError, match="'on'"):
         world_from_dict({"posters": [{"on": "ghost", "texture": "poster_text.png"}]})
+    for vehicle, match in (
+        ({"body": "hovercraft"}, "body must be one of"),
+        ({"body": "quadrotor", "altitude_m": -1}, "altitude_m"),
+        ({"body": "quadrotor", "max_accel_m_s2": 0}, "max_accel_m_s2"),
+    ):
+        (tmp_path / "v.json").write_text(json.dumps({"vehicle": vehicle}))
+        with pytest.raises(WorldError, match=match):
+            load_scenario(tmp_path / "v.json")
 
 
 def test_camera_mount_moves_the_rendered_viewpoint(tmp_path):
@@ -253,3 +264,15 @@ def test_quadrotor_stops_by_itself_on_stale_commands():
             v.camera.read()
         assert abs(v.sim.state.forward_m_s) < 1e-6
         assert v.telemetry().counters["stale_stops"] == 1
+
+
+def test_a_quadrotor_scenario_records_its_flight(tmp_path):
+    """The recorder flies a quadrotor scenario from the start: it holds the scenario's
+    altitude, weaves sideways and banks with the attitude loop's lag, not in one frame."""
+    seq = load_sequence(record("quad_bank_yaw", tmp_path / "q", duration_s=3.0, progress=False))
+    poses = np.loadtxt(seq.path / "poses.csv", delimiter=",", skiprows=1)
+    z, roll = poses[:, 4], poses[:, 5]
+    assert np.allclose(z, 1.4, atol=0.01)
+    assert 8.0 < np.abs(roll).max() < 15.0  # banks toward 10 deg at 1.7 m/s^2
+    assert np.abs(np.diff(roll)).max() < 5.0  # deg per frame at 15 Hz
+    assert seq.truth.visible.all()

@@ -356,3 +356,53 @@ def test_the_glow_measures_column_medians_as_nanmedian_does():
             warnings.simplefilter("ignore")  # a column with no valid row
             want = np.nan_to_num(np.nanmedian(np.where(valid, values, np.nan), axis=0))
         assert np.allclose(_column_medians(values, valid), want, atol=1e-6)
+
+
+def _pole(img, x0, width, level=30):
+    """img with an upright dark pole, width pixels wide from column x0."""
+    out = img.copy()
+    out[:, x0 : x0 + width] = level
+    return out
+
+
+def test_a_pole_across_part_of_the_target_is_left_out_not_a_loss():
+    """A pole over a quarter of the template, off its centre: the rest is aligned on its
+    own and the track holds, to a tenth of a pixel; the template is not re-cut with the
+    pole in it. Over the designated centre, the same pole is a loss (what the operator
+    chose is not seen)."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    shift = np.array([2.4, -1.3])
+    moved = warp_about(img, np.eye(2), np.array([150.0, 100.0]), shift)
+    recuts = t.recuts
+    st = t.update(_pole(moved, 163, 8), 1.0)
+    assert st.status == TRACKING
+    centre = st.corners_view_px.mean(axis=0)
+    assert np.max(np.abs(centre - (np.array([150.0, 100.0]) + shift))) < 0.1
+    assert t.recuts == recuts
+    t2, lut2 = tracker()
+    t2.start(img, lut2, (130, 80, 40, 40))
+    assert t2.update(_pole(moved, 147, 8), 1.0).status != TRACKING
+
+
+def test_a_target_that_turned_while_hidden_is_found_again():
+    """Hidden for a few frames while the body rolls 20 degrees: the recovery search tries
+    the template turned, and the track comes back within the turn cycle."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    c = np.array([150.0, 100.0])
+    hidden = img.copy()
+    hidden[60:140, 110:190] = 128
+    assert t.update(hidden, 1.0).status == RECOVERING
+    a = math.radians(20.0)
+    turned = warp_about(
+        img, np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]), c, np.zeros(2)
+    )
+    statuses = [t.update(turned, 2.0 + k).status for k in range(5)]
+    assert TRACKING in statuses, statuses
+    R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    box = np.array([[130.0, 80.0], [170.0, 80.0], [170.0, 120.0], [130.0, 120.0]])
+    expected = (box - c) @ R.T + c
+    assert np.max(np.abs(t.designated_corners() - expected)) < 0.5

@@ -1,6 +1,7 @@
 """Camera calibration from checkerboard views: Levenberg-Marquardt (scipy's trust-region
-form, with the problem's sparsity) over a model's intrinsics and every view's pose,
-minimising the corners' reprojection error in pixels.
+form, exact steps, the Jacobian by differences that use the problem's sparsity) over a
+model's intrinsics and every view's pose, minimising the corners' reprojection error in
+pixels.
 
 The start needs no guess: a paraboloid (Mei, xi = 1) centred in the frame, its focal
 length the best of a sweep (each view's pose fitted from the lifted rays), then the full
@@ -19,7 +20,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
 from tracking.cameras.optical import (
@@ -267,15 +267,26 @@ class _Problem:
         r = np.concatenate(out)
         return np.where(np.isfinite(r), r, 1e3)
 
-    def sparsity(self):
-        n = sum(self.counts) * 2
-        S = lil_matrix((n, self.n_int + 6 * len(self.counts)), dtype=int)
-        row = 0
-        for k, c in enumerate(self.counts):
-            S[row : row + 2 * c, : self.n_int] = 1
-            S[row : row + 2 * c, self.n_int + 6 * k : self.n_int + 6 * k + 6] = 1
-            row += 2 * c
-        return S
+    def jacobian(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Forward differences in n_int + 6 evaluations, not one per parameter: a view's
+        residuals depend on the intrinsics and its own pose only, so the k-th pose
+        parameter of every view is stepped at once. Steps turn back at a bound."""
+        r0 = self.residuals(x)
+        J = np.zeros((len(r0), len(x)))
+        h = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x))
+        h = np.where(x + h > hi, -h, h)
+        for i in range(self.n_int):
+            xs = x.copy()
+            xs[i] += h[i]
+            J[:, i] = (self.residuals(xs) - r0) / h[i]
+        rows = np.repeat(np.arange(len(self.counts)), 2 * np.array(self.counts))
+        for j in range(6):
+            cols = self.n_int + 6 * np.arange(len(self.counts)) + j
+            xs = x.copy()
+            xs[cols] += h[cols]
+            d = self.residuals(xs) - r0
+            J[np.arange(len(r0)), cols[rows]] = d / h[cols][rows]
+        return J
 
     def solve(self, x0: np.ndarray, max_nfev: int = 200, bounds=None) -> np.ndarray:
         """The least-squares solution from x0, the intrinsics within `bounds` (the
@@ -289,7 +300,8 @@ class _Problem:
         res = least_squares(
             self.residuals,
             x0,
-            jac_sparsity=self.sparsity(),
+            jac=lambda x: self.jacobian(x, lo, hi),
+            tr_solver="exact",  # a few hundred columns: exact steps converge, lsmr's crawl
             bounds=(lo, hi),
             x_scale="jac",
             method="trf",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tracking.template.occluder import occluder_columns
 from tracking.template.warp import mean_square, normalised_error, sample_homography
 
 DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
@@ -69,7 +70,8 @@ class FirstTemplate:
     ) -> np.ndarray | None:
         """P refined so that the first template matches roi (view pixels from `origin`,
         already low-passed at the template's sampling); None when the template does not
-        match (residual over max_residual) or the patch is flat."""
+        match (residual over max_residual), something stands across it or the patch is
+        flat."""
         nx, ny = n
         P = P.copy()
         for _ in range(iterations):
@@ -89,6 +91,8 @@ class FirstTemplate:
         e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
         if e is None or mean_square(e) > max_residual:
             return None
+        if occluder_columns(e) is not None:
+            return None  # something across the box would pull the correction with it
         return P
 
 

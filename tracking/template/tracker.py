@@ -28,6 +28,7 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ from tracking.template.blooming import (
     suppress_blooming,
 )
 from tracking.template.drift import FirstTemplate, modest
+from tracking.template.occluder import MAX_OCCLUDED, occluder_columns
 from tracking.template.warp import (
     affine_shape,
     box_size,
@@ -74,6 +76,24 @@ LOOKALIKE_EVERY = 25  # tracked frames between scans for look-alikes about the t
 LOOKALIKE_DEG = 3.0  # a re-lock this near where a look-alike should be is the look-alike
 LOOKALIKE_MEMORY_S = 6.0  # one unseen by a scan (hidden, say) is remembered this long
 MIN_TRUSTED = 0.4  # of a template's samples, the share that must be the camera's own
+# a body that rolled while the target was hidden turns it in the view: each recovery frame
+# tries one of these turns (deg) beside the held one; 12 deg steps leave at most 6 deg for
+# the correlation, which holds, and the alignment takes the rest
+RECOVERY_TURNS_DEG = (12.0, -12.0, 24.0, -24.0)
+TURN_MARGIN = 0.03
+# an upright occluder across part of the target (occluder.py): the rest must match on its
+# own, and never with the designated centre hidden (what the operator chose must be seen)
+OCCLUDER_MIN_CORRELATION = 0.5  # the search's peak that is worth the second look
+# what is left beside an occluder must match as well as a whole target does: a half-seen
+# look-alike or a misalignment matches at rho 0.8 over a part chosen to fit
+OCCLUDED_MIN_CORRELATION = 0.9
+CENTRE_CHECK_RESIDUAL = 0.15  # a match this poor is checked for a band over its centre
+COAST_MIN_RATE_DEG_S = 3.0  # slower than this, the held prediction is as good a guess
+MAX_SHAPE_STEP = 0.25  # ||A_from^-1 A - I||: 25 % in size, 14 deg of turn, 0.25 of skew
+RESHAPED_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
+# a patch that matches worse than this (something across it) is neither cut as the new
+# template nor lets the first template correct the box: either would carry what is across
+RESHAPE_MAX_RESIDUAL = 0.3
 
 
 @dataclass(frozen=True)
@@ -195,6 +215,7 @@ class TemplateTracker:
         self._since_scan = LOOKALIKE_EVERY  # scan on the first tracked frame
         self._now = stamp_s
         self._misses = 0
+        self._coast = (0.0, 0.0, 0.0, 0.0, 0.0)  # az, el (rad), their rates (rad/s), stamp
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self._sizes: list[tuple[float, float]] = []  # (stamp, log designated size), recent
         self.status = TRACKING
@@ -273,8 +294,8 @@ class TemplateTracker:
         """The correlation search about the prediction, the affine alignment and the
         acceptance test; the state after it."""
         p = self.params
-        A0, b0 = self.A.copy(), self.b.copy()
-        scales = (1.0,)
+        A0, b0, lut0, hist0 = self.A.copy(), self.b.copy(), self.lut, self._a_hist
+        scales, turns = (1.0,), (0.0,)
         if self.status == TRACKING:
             radius = p.search_radius_px
         else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
@@ -284,6 +305,10 @@ class TemplateTracker:
             # the size it has grown to meanwhile, and a step either way
             self.A = A0 * math.exp(max(-1.0, min(1.0, self._growth_per_s() * lost_for)))
             scales = p.recovery_scales
+            turn = RECOVERY_TURNS_DEG[(self._misses - 1) // 2 % len(RECOVERY_TURNS_DEG)]
+            turns = (0.0, math.radians(turn))
+            if self._misses % 2 == 0:
+                self._coast_guess(stamp_s)
         scale = self._scale()
         R = self._search_samples(scale * min(scales), radius)
         rect = self._window_rect(R + 2)
@@ -294,18 +319,55 @@ class TemplateTracker:
         trust = self._trust(rect)
         t1 = time.perf_counter()
         avoid = self._lookalike_pixels() if self.status != TRACKING else []
-        rho, A_best, shift = self._search(roi, origin, radius, scales, avoid)
+        rho, A_best, shift = self._search(roi, origin, radius, scales, avoid, turns)
         self.A = A_best
         self.b = self.b + self.A @ shift
+        A_searched, b_searched, rho_search = self.A.copy(), self.b.copy(), rho
         t2 = time.perf_counter()
         if trust is None and self._T_trust is None:
             residual = self._refine(roi, origin)
         else:  # bloom over the window or the template: what it hid counts for nothing
             residual, rho = self._refine_weighted(roi, origin, trust)
-        t3 = time.perf_counter()
         r_prev, s_prev = self._last_residual
         rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3) > p.max_residual_rise_per_s
-        ok = rho >= p.min_correlation and residual <= p.max_residual and not rising and self._sane()
+        if self.status != TRACKING:
+            # the correlation where the alignment put it (unit-variance patches: SSD = 2 - 2 rho),
+            # when better than the search's: a turned or resized target scores low at the
+            # search's coarse warp
+            rho = max(rho, 1.0 - 0.5 * residual)
+        ok = (
+            rho >= p.min_correlation
+            and residual <= p.max_residual
+            and not rising
+            and self._sane(A_searched, residual)
+        )
+        occluded = False
+        if ok and residual > CENTRE_CHECK_RESIDUAL and trust is None and self._T_trust is None:
+            # matched, but its centre hidden? (a bloom's band is the bloom's business: the
+            # samples it invented count for nothing already)
+            ok = not self._occluder_columns(roi, origin)[1]
+        elif not ok and rho_search >= OCCLUDER_MIN_CORRELATION and p.aligner == "ic":
+            # from the search's peak, then from the prediction (an occluder can pull the
+            # peak off the target)
+            A_plain, b_plain = self.A, self.b
+            seen = None
+            for A_start, b_start in ((A_searched, b_searched), (A0, b0)):
+                self.A, self.b = A_start.copy(), b_start.copy()
+                seen = self._around_occluder(roi, origin, trust)
+                if seen is not None:
+                    break
+            if seen is None:
+                self.A, self.b = A_plain, b_plain
+            else:
+                residual, rho = seen
+                rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3)
+                ok = (
+                    rho >= OCCLUDED_MIN_CORRELATION
+                    and rising <= p.max_residual_rise_per_s
+                    and self._sane(A_start, residual)
+                )
+                occluded = ok
+        t3 = time.perf_counter()
         if ok:
             self._misses = 0
             self._note_size(stamp_s)
@@ -318,11 +380,15 @@ class TemplateTracker:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
-            if trust is not None:
-                pass  # no new template from a patch partly invented
+            if trust is not None or occluded or self.status != TRACKING:
+                # no new template from a patch partly invented or partly hidden, nor from
+                # a re-acquisition's first frame (the next frames confirm it or drop it)
+                pass
             elif self._T_trust is not None:
                 self._recut_clean(raw, origin, stamp_s)
-            elif not self._maybe_recut(raw, origin, stamp_s, image):
+            elif residual > RESHAPE_MAX_RESIDUAL or not self._maybe_recut(
+                raw, origin, stamp_s, image
+            ):
                 self._since_drift += 1
                 if self._since_drift >= DRIFT_EVERY:
                     self._since_drift = 0
@@ -332,7 +398,9 @@ class TemplateTracker:
                 self._since_scan = 0
                 self._scan_lookalikes(image, stamp_s)
         else:
-            self.A, self.b = A0, b0
+            self.A, self.b, self.lut, self._a_hist = A0, b0, lut0, hist0
+            if self.status == TRACKING:  # the motion at the loss, for the coasting guess
+                self._coast = (*self.kf.direction, *self.kf.rates_rad_s, self._last_good_s)
             self.kf.miss()
             status = RECOVERING
             if self.status == WIDE_SEARCH:
@@ -352,16 +420,31 @@ class TemplateTracker:
         )
         return self.state
 
-    def _search(self, roi, origin, radius_px, scales, avoid=()):
+    def _coast_guess(self, stamp_s: float) -> None:
+        """Every other recovery frame, search where the target would be had it gone on
+        moving as it did when lost (a turn goes on while the target is hidden; the filter
+        itself holds still, since a wrong rate carries it away for good)."""
+        az, el, az_rate, _, t0 = self._coast
+        if abs(az_rate) < math.radians(COAST_MIN_RATE_DEG_S):
+            return
+        # in azimuth only: a turn goes on; a rate in elevation (a pitch, a bump) does not
+        px = self.lut.view.direction_to_pixel_fast(az + az_rate * (stamp_s - t0), el)
+        view = self.lut.view
+        if px is not None and 0 <= px[0] <= view.width - 1 and 0 <= px[1] <= view.height - 1:
+            self.b = np.array(px)
+            self._maybe_transfer()  # near the edge: a view that holds the window
+
+    def _search(self, roi, origin, radius_px, scales, avoid=(), turns=(0.0,)):
         """Normalised correlation of the template over +-radius_px view pixels about b,
-        at each of `scales` times the warp; peaks where a look-alike should be (`avoid`:
-        view pixels) ignored. Returns (rho, the warp of the best scale, the peak's shift
-        in its samples)."""
+        at each of `scales` times the warp, turned by each of `turns` (rad, in the view);
+        peaks where a look-alike should be (`avoid`: view pixels) ignored. Returns (rho,
+        the warp of the best scale and turn, the peak's shift in its samples)."""
         nx, ny = self.n
         A_base = self.A
         best = (-1.0, A_base, np.zeros(2))
-        for k in scales:
-            self.A = A_base * k
+        for k, turn in itertools.product(scales, turns):
+            c, sn = math.cos(turn), math.sin(turn)
+            self.A = np.array([[c, -sn], [sn, c]]) @ A_base * k
             s = self._scale()
             R = self._search_samples(s, radius_px)
             window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
@@ -374,6 +457,8 @@ class TemplateTracker:
                     r = max(2.0, math.radians(LOOKALIKE_DEG) * self.lut.view.f / s)
                     score[((xx - ox) ** 2 + (yy - oy) ** 2) <= r * r] = -1.0
             _, rho, _, loc = cv2.minMaxLoc(score)
+            if turn:  # a turned template must do clearly better than the held one
+                rho -= TURN_MARGIN
             if rho > best[0]:
                 dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
                 shift = np.array([dx, dy])
@@ -449,9 +534,19 @@ class TemplateTracker:
         return out
 
     def _note_size(self, stamp_s: float) -> None:
-        """Keep the last second of the designated box's size (log, view px)."""
-        w, h = self._designated_size()
-        self._sizes.append((stamp_s, math.log(max(w * h, 1e-9)) / 2))
+        """Keep the last second of the designated box's size (log of its angles across):
+        in angles, since a box in view pixels looks larger toward the view's edges, and
+        a turn would pass for an approach."""
+        view = self.lut.view
+        cam = np.empty((4, 3))
+        cam[:, :2] = _STATE_POINTS[5:] @ self.designated_corners()
+        cam[:, 0] -= (view.width - 1) / 2.0
+        cam[:, 1] -= (view.height - 1) / 2.0
+        cam[:, 2] = view.f
+        top, right, bottom, left = cam.tolist()  # angles are the same in any frame
+        w = math.acos(max(-1.0, min(1.0, cosine(right, left))))
+        h = math.acos(max(-1.0, min(1.0, cosine(top, bottom))))
+        self._sizes.append((stamp_s, math.log(max(w * h, 1e-12)) / 2))
         while stamp_s - self._sizes[0][0] > 1.0:
             self._sizes.pop(0)
 
@@ -486,7 +581,11 @@ class TemplateTracker:
         return math.inf if e is None else mean_square(e)
 
     def _refine_weighted(
-        self, roi: np.ndarray, origin: np.ndarray, trust_roi: np.ndarray | None
+        self,
+        roi: np.ndarray,
+        origin: np.ndarray,
+        trust_roi: np.ndarray | None,
+        keep: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """The Gauss-Newton alignment with each sample weighted by how much of it is the
         camera's (bloom suppression's inventions weigh nothing): the residual and the
@@ -495,7 +594,7 @@ class TemplateTracker:
         nx, ny = self.n
         sd = self._sd
         for _ in range(self.params.affine_iterations):
-            wt = self._weights(trust_roi, origin).astype(np.float64)
+            wt = self._weights(trust_roi, origin, keep).astype(np.float64)
             n = wt.sum()
             if n < MIN_TRUSTED * wt.size:
                 return math.inf, 0.0
@@ -510,7 +609,7 @@ class TemplateTracker:
             self.A, self.b = compose_inverse(self.A, self.b, dp)
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
-        wt = self._weights(trust_roi, origin)
+        wt = self._weights(trust_roi, origin, keep)
         w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)[wt]
         T = self.T.reshape(-1).astype(np.float64)[wt]
         if len(w) < MIN_TRUSTED * wt.size or w.std() < 1e-6:
@@ -519,10 +618,39 @@ class TemplateTracker:
         Tn = (T - T.mean()) / max(T.std(), 1e-6)
         return float(np.mean((e - Tn) ** 2)), float(np.mean(e * Tn))
 
-    def _weights(self, trust_roi: np.ndarray | None, origin: np.ndarray) -> np.ndarray:
-        """(n,) bool: the samples that are the camera's, in the image and in the template."""
+    def _around_occluder(self, roi, origin, trust_roi) -> tuple[float, float] | None:
+        """The alignment again without the template columns an upright occluder covers:
+        (residual, correlation) over the rest, or None when no such band stands out, it
+        is too wide, or it hides the designated centre."""
+        for _ in range(2):  # the band where the alignment starts, then where it ends
+            bad, over_centre = self._occluder_columns(roi, origin)
+            if bad is None or over_centre or bad.mean() > MAX_OCCLUDED:
+                return None
+            keep = np.tile(~bad, self.n[1])
+            residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
+            if not math.isfinite(residual):
+                return None
+        return residual, rho
+
+    def _occluder_columns(self, roi, origin) -> tuple[np.ndarray | None, bool]:
+        """(nx,) bool: the template columns an upright occluder covers at the warp now,
+        or None when none stands out; and whether it covers the designated centre."""
         nx, ny = self.n
-        wt = np.ones(nx * ny, bool)
+        e = self._error(roi, origin, nx, ny)
+        bad = None if e is None else occluder_columns(e)
+        if bad is None:
+            return None, False
+        centre = self.designated_corners().mean(axis=0)
+        j = int(round(float((np.linalg.inv(self.A) @ (centre - self.b))[0]) + (nx - 1) / 2))
+        return bad, not 0 <= j < nx or bool(bad[j])
+
+    def _weights(
+        self, trust_roi: np.ndarray | None, origin: np.ndarray, keep: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(n,) bool: the samples that are the camera's, in the image and in the template
+        (and in `keep`, when given)."""
+        nx, ny = self.n
+        wt = np.ones(nx * ny, bool) if keep is None else keep.copy()
         if trust_roi is not None:
             wt &= sample_affine(trust_roi, origin, self.A, self.b, nx, ny).reshape(-1) > 0.5
         if self._T_trust is not None:
@@ -565,10 +693,17 @@ class TemplateTracker:
         """Variance-normalised warped image minus template; None if the patch is flat."""
         return normalised_error(self._sample(roi, origin, nx, ny), self.T)
 
-    def _sane(self) -> bool:
+    def _sane(self, A_from: np.ndarray, residual: float) -> bool:
+        """The warp is a view of a target: not mirrored, its centre in the view, and not
+        reshaped by the alignment beyond what one frame does (from A_from, where the
+        alignment started) unless it fits nearly perfectly: a collapsing warp fits
+        anything a little (a view transfer's linearised warp is corrected, and fits)."""
         (a, b), (c, d) = self.A.tolist()
         det = a * d - b * c
         if not det > 0 or not math.isfinite(det):
+            return False
+        step = float(np.linalg.norm(np.linalg.solve(A_from, self.A) - np.eye(2)))
+        if step > MAX_SHAPE_STEP and residual > RESHAPED_MAX_RESIDUAL:
             return False
         x, y = self.b.tolist()
         return 0 <= x <= self.lut.view.width - 1 and 0 <= y <= self.lut.view.height - 1
@@ -647,7 +782,13 @@ class TemplateTracker:
         rect = (x0, y0, x1, y1)
         raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
         P = first.align(
-            lowpass(raw, scale), origin, aff, self.P, self.n, p.affine_iterations, p.max_residual
+            lowpass(raw, scale),
+            origin,
+            aff,
+            self.P,
+            self.n,
+            p.affine_iterations,
+            RESHAPE_MAX_RESIDUAL,
         )
         if P is None:
             return
@@ -873,7 +1014,7 @@ class TemplateTracker:
                 self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2
             )
             residual = self._refine(lowpass(raw, s), origin)
-            if residual <= p.max_residual and self._sane():
+            if residual <= p.max_residual and self._sane(np.eye(2) * s, residual):
                 self._a_hist = []
                 az, el = self.lut.view.pixel_to_direction_fast(*self.b)
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
