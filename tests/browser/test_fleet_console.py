@@ -61,6 +61,7 @@ def test_the_fleet_console_serves_the_vehicle_and_its_estop_reaches_the_agent(tm
                 page.get_by_role("button", name="E-STOP", exact=True).click()
                 assert wait_for(lambda: witness.snapshot().estopped, 3)
                 ctx.close()
-    finally:
-        assert console.stop() == 0, "".join(console.lines)
-        assert agent.stop() == 0, agent.output()
+    finally:  # both stopped whatever happens, then judged: no agent left running
+        console_rc, agent_rc = console.stop(), agent.stop()
+        assert console_rc == 0, "".join(console.lines)
+        assert agent_rc == 0, agent.output()

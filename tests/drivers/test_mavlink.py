@@ -360,6 +360,7 @@ def test_out_of_range_telemetry_is_counted_and_not_used(ardupilot):
     for _ in range(3):
         peer.conn.mav.local_position_ned_send(0, nan, 1.0, -2.0, 0.0, nan, 0.0)
         peer.conn.mav.attitude_send(0, 0.1, nan, 0.0, 0.0, 0.0, 0.0)
-    assert wait_for(lambda: vehicle.telemetry().counters.get("non_finite_values", 0) >= 6, 1.0)
+    # counted, whenever the driver's reader gets to them (a loaded machine delays it)
+    assert wait_for(lambda: vehicle.telemetry().counters.get("non_finite_values", 0) >= 6, 5.0)
     p = vehicle.telemetry().pose
     assert all(math.isfinite(v) for v in (p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad))

@@ -10,13 +10,14 @@ import numpy as np
 # that bar, since an occluder stands out less where the target behind it looks like it
 OCCLUDER_RATIO = 4.0
 OCCLUDER_MIN = 0.6
-MAX_OCCLUDED = 0.4  # of the template's columns: a wider band leaves too little to vouch
+# of the template's columns, the band's core (not its edges): past it too little is left
+MAX_OCCLUDED = 0.4
 
 
-def occluder_columns(e: np.ndarray) -> np.ndarray | None:
+def occluder_columns(e: np.ndarray, edges: bool = True) -> np.ndarray | None:
     """(nx,) bool: the columns of an error image e (ny, nx; the warped patch minus the
     template, both variance-normalised) that an occluder's band covers, with its
-    half-covered edges; None when no column stands out."""
+    half-covered edges (edges=False: without them); None when no column stands out."""
     col = (e * e).mean(axis=0)
     bar = max(OCCLUDER_RATIO * float(np.median(col)), OCCLUDER_MIN)
     bad = col > bar
@@ -32,6 +33,7 @@ def occluder_columns(e: np.ndarray) -> np.ndarray | None:
         if (grown == bad).all():
             break
         bad = grown
-    bad[1:] |= bad[:-1].copy()
-    bad[:-1] |= bad[1:].copy()
+    if edges:
+        bad[1:] |= bad[:-1].copy()
+        bad[:-1] |= bad[1:].copy()
     return bad

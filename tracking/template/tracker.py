@@ -80,10 +80,11 @@ MIN_TRUSTED = 0.4  # of a template's samples, the share that must be the camera'
 # tries one of these turns (deg) beside the held one; 12 deg steps leave at most 6 deg for
 # the correlation, which holds, and the alignment takes the rest
 RECOVERY_TURNS_DEG = (12.0, -12.0, 24.0, -24.0)
-TURN_MARGIN = 0.03
+TURN_MARGIN = 0.03  # a turned peak must beat the held one by this: ground vehicles hardly roll
 # an upright occluder across part of the target (occluder.py): the rest must match on its
 # own, and never with the designated centre hidden (what the operator chose must be seen)
 OCCLUDER_MIN_CORRELATION = 0.5  # the search's peak that is worth the second look
+HALF_MIN_CORRELATION = 0.7  # a half of the template's peak that is worth a start there
 # what is left beside an occluder must match as well as a whole target does: a half-seen
 # look-alike or a misalignment matches at rho 0.8 over a part chosen to fit
 OCCLUDED_MIN_CORRELATION = 0.9
@@ -319,6 +320,7 @@ class TemplateTracker:
         trust = self._trust(rect)
         t1 = time.perf_counter()
         avoid = self._lookalike_pixels() if self.status != TRACKING else []
+        b_pre = self.b.copy()
         rho, A_best, shift = self._search(roi, origin, radius, scales, avoid, turns)
         self.A = A_best
         self.b = self.b + self.A @ shift
@@ -345,13 +347,15 @@ class TemplateTracker:
         if ok and residual > CENTRE_CHECK_RESIDUAL and trust is None and self._T_trust is None:
             # matched, but its centre hidden? (a bloom's band is the bloom's business: the
             # samples it invented count for nothing already)
-            ok = not self._occluder_columns(roi, origin)[1]
+            ok = not self._occluder_columns(roi, origin)[1]  # (the band, its centre)
         elif not ok and rho_search >= OCCLUDER_MIN_CORRELATION and p.aligner == "ic":
-            # from the search's peak, then from the prediction (an occluder can pull the
-            # peak off the target)
+            # from the search's peak, from each half's (an occluder over one half pulls
+            # the whole template's peak off the target), then from the prediction
             A_plain, b_plain = self.A, self.b
             seen = None
-            for A_start, b_start in ((A_searched, b_searched), (A0, b0)):
+            starts = [(A_searched, b_searched)]
+            starts += self._half_peaks(roi, origin, A_searched, b_pre, radius, avoid)
+            for A_start, b_start in starts + [(A0, b0)]:
                 self.A, self.b = A_start.copy(), b_start.copy()
                 seen = self._around_occluder(roi, origin, trust)
                 if seen is not None:
@@ -457,7 +461,7 @@ class TemplateTracker:
                     r = max(2.0, math.radians(LOOKALIKE_DEG) * self.lut.view.f / s)
                     score[((xx - ox) ** 2 + (yy - oy) ** 2) <= r * r] = -1.0
             _, rho, _, loc = cv2.minMaxLoc(score)
-            if turn:  # a turned template must do clearly better than the held one
+            if turn:  # a turned template must do clearly better (its rho is returned less it)
                 rho -= TURN_MARGIN
             if rho > best[0]:
                 dx, dy = loc[0] - R + peak(score, loc, 0), loc[1] - R + peak(score, loc, 1)
@@ -593,20 +597,25 @@ class TemplateTracker:
         the template trusted, the patch cannot vouch for itself: inf, 0."""
         nx, ny = self.n
         sd = self._sd
+        T = self.T.reshape(-1)
+        moved = math.inf  # samples the warp has moved since the weights were taken
         for _ in range(self.params.affine_iterations):
-            wt = self._weights(trust_roi, origin, keep).astype(np.float64)
-            n = wt.sum()
-            if n < MIN_TRUSTED * wt.size:
-                return math.inf, 0.0
+            if moved > 0.5:  # the weights (and the Hessian) again only once it has moved
+                wt = self._weights(trust_roi, origin, keep).astype(np.float64)
+                n = wt.sum()
+                if n < MIN_TRUSTED * wt.size:
+                    return math.inf, 0.0
+                H_inv = np.linalg.inv(sd.T @ (sd * wt[:, None]))
+                moved = 0.0
             w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
             mean = float((w * wt).sum() / n)
             std = math.sqrt(float((((w - mean) ** 2) * wt).sum() / n))
             if std < 1e-6:
                 return math.inf, 0.0
-            e = (w - mean) / std - self.T.reshape(-1)
-            H = sd.T @ (sd * wt[:, None])
-            dp = np.linalg.solve(H, sd.T @ (e * wt))  # as the unweighted step: H^-1 SD^T e
+            e = (w - mean) / std - T
+            dp = H_inv @ (sd.T @ (e * wt))  # as the unweighted step: H^-1 SD^T e
             self.A, self.b = compose_inverse(self.A, self.b, dp)
+            moved += math.hypot(dp[4], dp[5])
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
                 break
         wt = self._weights(trust_roi, origin, keep)
@@ -618,13 +627,38 @@ class TemplateTracker:
         Tn = (T - T.mean()) / max(T.std(), 1e-6)
         return float(np.mean((e - Tn) ** 2)), float(np.mean(e * Tn))
 
+    def _half_peaks(
+        self, roi, origin, A, b, radius_px, avoid
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Where the template's left and right halves each correlate best (at least
+        HALF_MIN_CORRELATION), over the search's reach about b: the warps (A, b') that put
+        the whole template there; none within LOOKALIKE_DEG of a look-alike (`avoid`)."""
+        nx, ny = self.n
+        r_avoid = math.radians(LOOKALIKE_DEG) * self.lut.view.f
+        saved = self.A, self.b
+        self.A, self.b = A, b
+        R = self._search_samples(self._scale(), radius_px)
+        window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
+        self.A, self.b = saved
+        h = nx // 2
+        out = []
+        for part, left_col in ((self.T_u8[:, :h], 0), (self.T_u8[:, h:], h)):
+            score = cv2.matchTemplate(window, part, cv2.TM_CCOEFF_NORMED)
+            _, rho, _, loc = cv2.minMaxLoc(score)
+            if rho >= HALF_MIN_CORRELATION:
+                shift = np.array([loc[0] - left_col - R, loc[1] - R], dtype=np.float64)
+                start = b + A @ shift
+                if all(np.hypot(*(start - px)) > r_avoid for px in avoid):
+                    out.append((A, start))  # not where a look-alike should be
+        return out
+
     def _around_occluder(self, roi, origin, trust_roi) -> tuple[float, float] | None:
         """The alignment again without the template columns an upright occluder covers:
         (residual, correlation) over the rest, or None when no such band stands out, it
         is too wide, or it hides the designated centre."""
         for _ in range(2):  # the band where the alignment starts, then where it ends
-            bad, over_centre = self._occluder_columns(roi, origin)
-            if bad is None or over_centre or bad.mean() > MAX_OCCLUDED:
+            bad, over_centre, share = self._occluder_columns(roi, origin)
+            if bad is None or over_centre or share > MAX_OCCLUDED:
                 return None
             keep = np.tile(~bad, self.n[1])
             residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
@@ -632,17 +666,21 @@ class TemplateTracker:
                 return None
         return residual, rho
 
-    def _occluder_columns(self, roi, origin) -> tuple[np.ndarray | None, bool]:
-        """(nx,) bool: the template columns an upright occluder covers at the warp now,
-        or None when none stands out; and whether it covers the designated centre."""
+    def _occluder_columns(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
+        """(nx,) bool: the template columns an upright occluder covers at the warp now
+        (with the band's edges), or None when none stands out; whether the band covers
+        the designated centre; the share of the columns the band itself covers."""
         nx, ny = self.n
         e = self._error(roi, origin, nx, ny)
         bad = None if e is None else occluder_columns(e)
         if bad is None:
-            return None, False
+            return None, False, 0.0
+        core = occluder_columns(e, edges=False)  # the band without its half-covered edges
         centre = self.designated_corners().mean(axis=0)
         j = int(round(float((np.linalg.inv(self.A) @ (centre - self.b))[0]) + (nx - 1) / 2))
-        return bad, not 0 <= j < nx or bool(bad[j])
+        # hidden when the band or its edges reach the centre: a column's margin, since
+        # the centre point goes behind the occluder before the band's core reaches it
+        return bad, not 0 <= j < nx or bool(bad[j]), float(core.mean())
 
     def _weights(
         self, trust_roi: np.ndarray | None, origin: np.ndarray, keep: np.ndarray | None = None
