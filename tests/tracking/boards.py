@@ -27,6 +27,21 @@ SPEC_MEI = {
 SPEC_EQUIRECT = {"model": "equirectangular", "width": 1440, "height": 720}
 
 
+_RAYS: dict[tuple[str, int], np.ndarray] = {}
+
+
+def _sample_rays(model, s: int) -> np.ndarray:
+    """The model's rays through every sub-pixel sample (H s, W s, 3): the same for every
+    board a test renders through that model, so made once."""
+    key = (repr(model), s)
+    if key not in _RAYS:
+        v, u = np.mgrid[0 : model.height * s, 0 : model.width * s].astype(np.float64)
+        uv = np.stack([(u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5], axis=-1)
+        _RAYS.clear()  # one model at a time: the tests go model by model
+        _RAYS[key] = model.pixel_to_ray(uv)
+    return _RAYS[key]
+
+
 def render_board(
     model, rvec, t, cols: int, rows: int, square_m: float, seed: int = 0, supersample: int = 3
 ) -> np.ndarray:
@@ -34,10 +49,7 @@ def render_board(
     t: board -> optical), through `model`, with a margin, sensor noise and a little blur.
     The board's corner (i, j) is at (i, j) squares from its first inner corner."""
     W, H = model.width, model.height
-    s = supersample
-    v, u = np.mgrid[0 : H * s, 0 : W * s].astype(np.float64)
-    uv = np.stack([(u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5], axis=-1)
-    rays = model.pixel_to_ray(uv)
+    rays = _sample_rays(model, supersample)
     R = Rotation.from_rotvec(rvec).as_matrix()
     rb = rays @ R  # rays in the board frame (R^T r)
     ob = -(R.T @ np.asarray(t, float))  # the camera centre in the board frame
@@ -49,7 +61,7 @@ def render_board(
     on = hit & (x > -2) & (x < cols + 1) & (y > -2) & (y < rows + 1)
     squares = hit & (x > -1) & (x < cols) & (y > -1) & (y < rows)
     dark = (np.floor(np.nan_to_num(x)) + np.floor(np.nan_to_num(y))) % 2 == 0
-    img = np.full(uv.shape[:2], 110.0)
+    img = np.full(rays.shape[:2], 110.0)
     img[on] = 225.0
     img[squares & dark] = 30.0
     img = cv2.resize(img.astype(np.float32), (W, H), interpolation=cv2.INTER_AREA)

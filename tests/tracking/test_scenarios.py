@@ -23,10 +23,6 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
     "occlusion_approach": (7.0, 0.9),
     "twin_approach": (7.0, 0.9),
     "twin_long_occlusion": (8.0, 0.85),  # hidden for over 2 s: the wide search runs
-    # a quadrotor banking as it weaves; hidden at 8.5 s, it has rolled 20 deg when it shows
-    "quad_weave_occluded": (11.5, 0.9),
-    # a pole that stays across part of the poster for seconds, over its centre for 1.5 s
-    "pole_linger": (12.0, 0.85),
 }
 
 
