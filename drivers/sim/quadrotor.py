@@ -154,7 +154,8 @@ def step_quadrotor(
                 armed=False,
             )
     yaw = s.yaw_rad + wr * dt_s
-    follow = 1.0 - math.exp(-dt_s / p.attitude_time_constant_s)
+    tc = p.attitude_time_constant_s
+    follow = 1.0 if tc <= 0 else 1.0 - math.exp(-dt_s / tc)  # 0: the tilt at once
     roll = s.roll_rad + follow * (-math.atan2(a_left, GRAVITY_M_S2) - s.roll_rad)
     pitch = s.pitch_rad + follow * (math.atan2(a_fwd, GRAVITY_M_S2) - s.pitch_rad)
     return QuadrotorState(

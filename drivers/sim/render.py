@@ -89,7 +89,7 @@ class RayCaster:
         if effects.blur_deg:
             out = self._turn_blur(img, effects.blur_deg)
         if effects.gain != 1.0:
-            out = cv2.convertScaleAbs(img, alpha=effects.gain)
+            out = cv2.convertScaleAbs(out, alpha=effects.gain)
         if effects.noise_std > 0:
             cv2.randn(self._noise, 0.0, effects.noise_std)
             out = cv2.add(out, self._noise, dtype=cv2.CV_8U)
@@ -103,6 +103,8 @@ class RayCaster:
             out = cv2.LUT(out, np.clip(np.round(curve), 0, 255).astype(np.uint8))
         if effects.jpeg_quality:
             ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
+            if not ok:
+                raise RuntimeError("JPEG encoding of a rendered frame failed")
             out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
         return out
 

@@ -268,7 +268,7 @@ class _Problem:
         return np.where(np.isfinite(r), r, 1e3)
 
     def jacobian(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Forward differences in n_int + 6 evaluations, not one per parameter: a view's
+        """Forward differences in n_int + 7 evaluations, not one per parameter: a view's
         residuals depend on the intrinsics and its own pose only, so the k-th pose
         parameter of every view is stepped at once. Steps turn back at a bound."""
         r0 = self.residuals(x)

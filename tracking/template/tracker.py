@@ -11,13 +11,20 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 3. only the view window around the prediction is remapped from the disc, after
    blooming suppression of the disc rows that window reads;
 4. correlation search of +-16 px (+-32 px while recovering) bootstraps the translation;
+   while recovering, at the size the approach has grown it to, turned as a rolling
+   body would have turned it (RECOVERY_TURNS_DEG), and every other frame where the
+   turn at the loss would have carried it (coasting);
 5. `affine_iterations` inverse-compositional updates (Hessian once per template);
 6. loss detection: the result is rejected when the variance-normalised residual is
-   above 1, rises faster than a set rate, or the correlation is under rho_min;
+   above 1, rises faster than a set rate, the correlation is under rho_min, or the
+   alignment reshaped the warp more than a frame can; a rejected match gets a second
+   look without the columns an upright occluder covers (occluder.py), and a match is
+   never claimed while an occluder covers the designated centre;
 7. a rejected frame keeps the prediction; after `recover_for_s` without success the
    tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
-   its size changes by more than SRmax (either way) or its shape drifts too far;
+   its size changes by more than SRmax (either way) or its shape drifts too far, never
+   from a patch that matches worse than RESHAPE_MAX_RESIDUAL;
 9. at each re-cut and every DRIFT_EVERY frames, once the box has grown, the first
    template is aligned over the whole designated box by a homography of its own
    coordinates (P), which takes out the drift in shape that the re-cuts carry and
@@ -90,8 +97,9 @@ HALF_MIN_CORRELATION = 0.7  # a half of the template's peak that is worth a star
 OCCLUDED_MIN_CORRELATION = 0.9
 CENTRE_CHECK_RESIDUAL = 0.15  # a match this poor is checked for a band over its centre
 COAST_MIN_RATE_DEG_S = 3.0  # slower than this, the held prediction is as good a guess
-MAX_SHAPE_STEP = 0.25  # ||A_from^-1 A - I||: 25 % in size, 14 deg of turn, 0.25 of skew
-RESHAPED_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
+# ||A_from^-1 A - I|| (Frobenius): 18 % in size, 10 deg of turn or 0.25 of skew in a frame
+MAX_SHAPE_STEP = 0.25
+BIG_STEP_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
 # a patch that matches worse than this (something across it) is neither cut as the new
 # template nor lets the first template correct the box: either would carry what is across
 RESHAPE_MAX_RESIDUAL = 0.3
@@ -216,9 +224,9 @@ class TemplateTracker:
         self._since_scan = LOOKALIKE_EVERY  # scan on the first tracked frame
         self._now = stamp_s
         self._misses = 0
-        self._coast = (0.0, 0.0, 0.0, 0.0, 0.0)  # az, el (rad), their rates (rad/s), stamp
+        self._coast = (0.0, 0.0, 0.0)  # az, el rates (rad/s) at the last loss, its stamp (s)
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
-        self._sizes: list[tuple[float, float]] = []  # (stamp, log designated size), recent
+        self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -320,7 +328,7 @@ class TemplateTracker:
         trust = self._trust(rect)
         t1 = time.perf_counter()
         avoid = self._lookalike_pixels() if self.status != TRACKING else []
-        b_pre = self.b.copy()
+        A_pre, b_pre = self.A.copy(), self.b.copy()  # the prediction, in the roi's view
         rho, A_best, shift = self._search(roi, origin, radius, scales, avoid, turns)
         self.A = A_best
         self.b = self.b + self.A @ shift
@@ -355,7 +363,7 @@ class TemplateTracker:
             seen = None
             starts = [(A_searched, b_searched)]
             starts += self._half_peaks(roi, origin, A_searched, b_pre, radius, avoid)
-            for A_start, b_start in starts + [(A0, b0)]:
+            for A_start, b_start in starts + [(A_pre, b_pre)]:
                 self.A, self.b = A_start.copy(), b_start.copy()
                 seen = self._around_occluder(roi, origin, trust)
                 if seen is not None:
@@ -389,7 +397,8 @@ class TemplateTracker:
                 # a re-acquisition's first frame (the next frames confirm it or drop it)
                 pass
             elif self._T_trust is not None:
-                self._recut_clean(raw, origin, stamp_s)
+                if residual <= RESHAPE_MAX_RESIDUAL:
+                    self._recut_clean(raw, origin, stamp_s)
             elif residual > RESHAPE_MAX_RESIDUAL or not self._maybe_recut(
                 raw, origin, stamp_s, image
             ):
@@ -404,7 +413,7 @@ class TemplateTracker:
         else:
             self.A, self.b, self.lut, self._a_hist = A0, b0, lut0, hist0
             if self.status == TRACKING:  # the motion at the loss, for the coasting guess
-                self._coast = (*self.kf.direction, *self.kf.rates_rad_s, self._last_good_s)
+                self._coast = (*self.kf.rates_rad_s, stamp_s)  # rates at the loss, and when
             self.kf.miss()
             status = RECOVERING
             if self.status == WIDE_SEARCH:
@@ -428,10 +437,12 @@ class TemplateTracker:
         """Every other recovery frame, search where the target would be had it gone on
         moving as it did when lost (a turn goes on while the target is hidden; the filter
         itself holds still, since a wrong rate carries it away for good)."""
-        az, el, az_rate, _, t0 = self._coast
+        az_rate, _, t0 = self._coast
         if abs(az_rate) < math.radians(COAST_MIN_RATE_DEG_S):
             return
+        # from where the filter holds it now (the vehicle's own yaw, when given, moved it),
         # in azimuth only: a turn goes on; a rate in elevation (a pitch, a bump) does not
+        az, el = self.kf.direction
         px = self.lut.view.direction_to_pixel_fast(az + az_rate * (stamp_s - t0), el)
         view = self.lut.view
         if px is not None and 0 <= px[0] <= view.width - 1 and 0 <= px[1] <= view.height - 1:
@@ -643,10 +654,12 @@ class TemplateTracker:
         h = nx // 2
         out = []
         for part, left_col in ((self.T_u8[:, :h], 0), (self.T_u8[:, h:], h)):
+            # within the search's reach: the whole template's shift in [-R, R]
             score = cv2.matchTemplate(window, part, cv2.TM_CCOEFF_NORMED)
+            score = score[:, left_col : left_col + 2 * R + 1]
             _, rho, _, loc = cv2.minMaxLoc(score)
             if rho >= HALF_MIN_CORRELATION:
-                shift = np.array([loc[0] - left_col - R, loc[1] - R], dtype=np.float64)
+                shift = np.array([loc[0] - R, loc[1] - R], dtype=np.float64)
                 start = b + A @ shift
                 if all(np.hypot(*(start - px)) > r_avoid for px in avoid):
                     out.append((A, start))  # not where a look-alike should be
@@ -656,10 +669,15 @@ class TemplateTracker:
         """The alignment again without the template columns an upright occluder covers:
         (residual, correlation) over the rest, or None when no such band stands out, it
         is too wide, or it hides the designated centre."""
-        for _ in range(2):  # the band where the alignment starts, then where it ends
+        residual = rho = math.inf
+        for k in range(3):  # the band where the alignment starts, where it ends, and at last
             bad, over_centre, share = self._occluder_columns(roi, origin)
+            if k == 2 and bad is None:
+                break  # nothing stands across the final warp
             if bad is None or over_centre or share > MAX_OCCLUDED:
                 return None
+            if k == 2:
+                break  # the final warp's band leaves the centre seen
             keep = np.tile(~bad, self.n[1])
             residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
             if not math.isfinite(residual):
@@ -741,7 +759,7 @@ class TemplateTracker:
         if not det > 0 or not math.isfinite(det):
             return False
         step = float(np.linalg.norm(np.linalg.solve(A_from, self.A) - np.eye(2)))
-        if step > MAX_SHAPE_STEP and residual > RESHAPED_MAX_RESIDUAL:
+        if step > MAX_SHAPE_STEP and residual > BIG_STEP_MAX_RESIDUAL:
             return False
         x, y = self.b.tolist()
         return 0 <= x <= self.lut.view.width - 1 and 0 <= y <= self.lut.view.height - 1
