@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracking.template.occluder import occluder_columns
+from tracking.template.occluder import occluder_band
 from tracking.template.warp import mean_square, normalised_error, sample_homography
 
 DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
@@ -91,7 +91,7 @@ class FirstTemplate:
         e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
         if e is None or mean_square(e) > max_residual:
             return None
-        if occluder_columns(e) is not None:
+        if occluder_band(e) is not None:
             return None  # something across the box would pull the correction with it
         return P
 

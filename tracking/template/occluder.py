@@ -14,26 +14,26 @@ OCCLUDER_MIN = 0.6
 MAX_OCCLUDED = 0.4
 
 
-def occluder_columns(e: np.ndarray, edges: bool = True) -> np.ndarray | None:
-    """(nx,) bool: the columns of an error image e (ny, nx; the warped patch minus the
-    template, both variance-normalised) that an occluder's band covers, with its
-    half-covered edges (edges=False: without them); None when no column stands out."""
+def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(core, band), each (nx,) bool: the columns of an error image e (ny, nx; the warped
+    patch minus the template, both variance-normalised) that an occluder covers, and the
+    same with its half-covered edges; None when no column stands out."""
     col = (e * e).mean(axis=0)
     bar = max(OCCLUDER_RATIO * float(np.median(col)), OCCLUDER_MIN)
-    bad = col > bar
-    if not bad.any():
+    core = col > bar
+    if not core.any():
         return None
     weak = col > 0.5 * bar
     while True:
-        grown = bad.copy()
-        grown[1:] |= bad[:-1]
-        grown[:-1] |= bad[1:]
+        grown = core.copy()
+        grown[1:] |= core[:-1]
+        grown[:-1] |= core[1:]
         grown &= weak
-        grown |= bad
-        if (grown == bad).all():
+        grown |= core
+        if (grown == core).all():
             break
-        bad = grown
-    if edges:
-        bad[1:] |= bad[:-1].copy()
-        bad[:-1] |= bad[1:].copy()
-    return bad
+        core = grown
+    band = core.copy()
+    band[1:] |= core[:-1]
+    band[:-1] |= core[1:]
+    return core, band

@@ -54,7 +54,7 @@ from tracking.template.blooming import (
     suppress_blooming,
 )
 from tracking.template.drift import FirstTemplate, modest
-from tracking.template.occluder import MAX_OCCLUDED, occluder_columns
+from tracking.template.occluder import MAX_OCCLUDED, occluder_band
 from tracking.template.warp import (
     affine_shape,
     box_size,
@@ -690,10 +690,10 @@ class TemplateTracker:
         the designated centre; the share of the columns the band itself covers."""
         nx, ny = self.n
         e = self._error(roi, origin, nx, ny)
-        bad = None if e is None else occluder_columns(e)
-        if bad is None:
+        found = None if e is None else occluder_band(e)
+        if found is None:
             return None, False, 0.0
-        core = occluder_columns(e, edges=False)  # the band without its half-covered edges
+        core, bad = found  # the band without and with its half-covered edges
         centre = self.designated_corners().mean(axis=0)
         j = int(round(float((np.linalg.inv(self.A) @ (centre - self.b))[0]) + (nx - 1) / 2))
         # hidden when the band or its edges reach the centre: a column's margin, since
