@@ -45,6 +45,9 @@ TUNE = [
     "quad_bank_yaw",
     "quad_weave_occluded",
     "pole_linger",
+    "cart_weave_astronaut",
+    "quad_van_coffee",
+    "turn_blur_camera",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
@@ -65,17 +68,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "out" / "suite"))
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument(
+        "--reuse-peers",
+        action="store_true",
+        help="take the peers' tracks from an earlier run where they are newer than the "
+        "sequence (their times are then that run's)",
+    )
     a = ap.parse_args(argv)
     splits = {"tune": [("TUNE", TUNE, None)], "held_out": [("HELD_OUT", HELD_OUT, HELD_OUT_DIR)]}
     splits["both"] = splits["tune"] + splits["held_out"]
     for title, names, folder in splits[a.split]:
-        results = evaluate_split(names, folder, Path(a.out), a.fresh, a.no_peers)
+        results = evaluate_split(names, folder, Path(a.out), a.fresh, a.no_peers, a.reuse_peers)
         print(f"\n### {title}\n")
         report(results)
     return 0
 
 
-def evaluate_split(names, folder, out: Path, fresh: bool, no_peers: bool) -> dict:
+def evaluate_split(
+    names, folder, out: Path, fresh: bool, no_peers: bool, reuse_peers: bool = False
+) -> dict:
     results = {}
     for name in names:
         seq_dir = out / name
@@ -90,18 +101,26 @@ def evaluate_split(names, folder, out: Path, fresh: bool, no_peers: bool) -> dic
         }
         if not no_peers and PEER_PYTHON.exists():
             peer_out = out / "_peers" / name
-            subprocess.run(
-                [str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir), str(peer_out)],
-                check=True,
-                cwd=ROOT,
-                env={"PYTHONPATH": str(ROOT)},
-            )
+            if not (reuse_peers and _peers_newer(peer_out, seq_dir)):
+                subprocess.run(
+                    [str(PEER_PYTHON), "-m", "tests.bench.peers", str(seq_dir), str(peer_out)],
+                    check=True,
+                    cwd=ROOT,
+                    env={"PYTHONPATH": str(ROOT)},
+                )
             for p in PEERS:
                 with (peer_out / f"{p}.csv").open(newline="") as f:
                     r[p] = score_rows(seq, list(csv.DictReader(f)))
         results[name] = r
         print(f"evaluated {name}", file=sys.stderr)
     return results
+
+
+def _peers_newer(peer_out: Path, seq_dir: Path) -> bool:
+    """Whether every peer's track in peer_out was made after the sequence was recorded."""
+    recorded = (seq_dir / "groundtruth.csv").stat().st_mtime
+    tracks = [peer_out / f"{p}.csv" for p in PEERS]
+    return all(t.exists() and t.stat().st_mtime > recorded for t in tracks)
 
 
 def report(results: dict) -> None:

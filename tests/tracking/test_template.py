@@ -406,3 +406,37 @@ def test_a_target_that_turned_while_hidden_is_found_again():
     box = np.array([[130.0, 80.0], [170.0, 80.0], [170.0, 120.0], [130.0, 120.0]])
     expected = (box - c) @ R.T + c
     assert np.max(np.abs(t.designated_corners() - expected)) < 0.5
+
+
+def test_fits_as_an_occluder_arrives_do_not_size_the_search_after_the_loss():
+    """An approach (the target grows 2 % a frame) tracked cleanly; then a wall slides in
+    over one side: those fits, poorer than the recent ones, are not clean, so the last
+    clean fix, which sizes the recovery search and measures the growth, stays the last
+    one before it. Hidden for four frames, the target is found again at the first frame
+    it shows, at the size the approach has grown it to."""
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False))
+    t.start(img, lut, (130, 80, 40, 40))
+    c = np.array([150.0, 100.0])
+    dt, k = 1 / 15, 0.02
+    brick = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+
+    def at(i):  # the scene at frame i of the approach
+        return warp_about(img, np.eye(2) * math.exp(k * i), c, np.zeros(2))
+
+    for i in range(1, 16):
+        assert t.update(at(i), i * dt).status == TRACKING
+    assert t._clean[0] == pytest.approx(15 * dt)
+    for i in range(16, 19):  # the wall arrives from the right
+        seen = at(i)
+        x0 = 172 - 5 * (i - 16)
+        seen[:, x0:] = brick[:, x0:]
+        t.update(seen, i * dt)
+    assert t._clean[0] <= 16 * dt + 1e-9
+    hidden = brick.copy()
+    for i in range(19, 24):
+        assert t.update(hidden, i * dt).status != TRACKING
+    st = t.update(at(24), 24 * dt)
+    assert st.status == TRACKING
+    size = st.corners_view_px[1, 0] - st.corners_view_px[0, 0]
+    assert size == pytest.approx(40 * math.exp(24 * k), rel=0.03)

@@ -159,14 +159,15 @@ def suppress_blooming(
             wide = np.flatnonzero(lost.mean(axis=0) > 0.2) + g0
             if wide.size:
                 u0, u1 = min(u0, int(wide.min())), max(u1, int(wide.max()) + 1)
-        _fill_core(out, out.astype(np.float32), u0, u1, b0, b1, cx, cy)
+        _fill_core(out, u0, u1, b0, b1, cx, cy)
         if filled is not None:
             filled.append((u0, u1, b0, b1))
     return out
 
 
-def _fill_core(out, src, u0: int, u1: int, r0: int, r1: int, cx: float, cy: float) -> None:
-    """Columns [u0, u1) of rows [r0, r1) interpolated from the clean columns either side."""
+def _fill_core(out, u0: int, u1: int, r0: int, r1: int, cx: float, cy: float) -> None:
+    """Columns [u0, u1) of rows [r0, r1) of out interpolated from the clean columns either
+    side (read before any of the band is written)."""
     W = out.shape[1]
     left, right = u0 - 1.0, float(u1)  # clean columns either side
     if left < 0 or right > W - 1:
@@ -187,17 +188,18 @@ def _fill_core(out, src, u0: int, u1: int, r0: int, r1: int, cx: float, cy: floa
     vl = np.where(radial, vl_rad, vl_circ)
     vr = np.where(radial, vr_rad, vr_circ)
     vl, vr = np.nan_to_num(vl, nan=cy), np.nan_to_num(vr, nan=cy)
-    a, b = _column_at(src, left, vl), _column_at(src, right, vr)
-    w = ((u - left) / (right - left)).astype(np.float32)
+    a, b = _column_at(out, int(left), vl), _column_at(out, int(right), vr)
+    w = (u - left) / (right - left)
+    if a.ndim > w.ndim:  # a colour image: the same weight for each channel
+        w = w[..., None]
     out[r0:r1, u0:u1] = np.clip(a * (1 - w) + b * w + 0.5, 0, 255).astype(out.dtype)
 
 
-def _column_at(src: np.ndarray, u: float, v: np.ndarray) -> np.ndarray:
-    """src sampled (bilinear) at column u and rows v."""
-    return cv2.remap(
-        src,
-        np.full(v.shape, u, np.float32),
-        v.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
+def _column_at(image: np.ndarray, u: int, v: np.ndarray) -> np.ndarray:
+    """image's column u at rows v (linear between rows, the end rows beyond them): the
+    one column read, where a remap would need the whole image as floats."""
+    column = image[:, u].astype(np.float32)
+    rows = np.arange(len(column), dtype=np.float32)
+    if column.ndim == 1:
+        return np.interp(v, rows, column)
+    return np.stack([np.interp(v, rows, c) for c in column.T], axis=-1)

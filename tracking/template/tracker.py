@@ -103,6 +103,12 @@ BIG_STEP_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
 # a patch that matches worse than this (something across it) is neither cut as the new
 # template nor lets the first template correct the box: either would carry what is across
 RESHAPE_MAX_RESIDUAL = 0.3
+# a fix is clean when its residual is within this of the recent clean ones (ratio x their
+# median + margin): one above it has something new across the target (an occluder
+# arriving), which shrinks or shifts the fit; its size neither measures the approach nor
+# sizes the search after a loss, and its patch is no template
+CLEAN_RATIO = 2.0
+CLEAN_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -227,6 +233,8 @@ class TemplateTracker:
         self._coast = (0.0, 0.0, 0.0)  # az, el rates (rad/s) at the last loss, its stamp (s)
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
+        self._residuals: list[tuple[float, float]] = []  # (stamp, residual) of clean fixes
+        self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -310,9 +318,11 @@ class TemplateTracker:
         else:  # the paper's +-32 px first; then wider, for jolts (a curb) that throw it further
             self._misses += 1
             radius = p.recovery_radius_px * (1 if self._misses <= 1 else 2)
-            lost_for = stamp_s - self._last_good_s
-            # the size it has grown to meanwhile, and a step either way
-            self.A = A0 * math.exp(max(-1.0, min(1.0, self._growth_per_s() * lost_for)))
+            # the size it has grown to since the last clean fix (the fixes after it, as an
+            # occluder arrived, shrank the warp)
+            t_clean, g_clean = self._clean
+            g = g_clean + self._growth_per_s() * (stamp_s - t_clean) - self._log_size()
+            self.A = A0 * math.exp(max(-1.0, min(1.0, g)))
             scales = p.recovery_scales
             turn = RECOVERY_TURNS_DEG[(self._misses - 1) // 2 % len(RECOVERY_TURNS_DEG)]
             turns = (0.0, math.radians(turn))
@@ -381,8 +391,8 @@ class TemplateTracker:
                 occluded = ok
         t3 = time.perf_counter()
         if ok:
+            clean = self._note_clean(residual, stamp_s)
             self._misses = 0
-            self._note_size(stamp_s)
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
             self._last_residual = (residual, stamp_s)
@@ -392,7 +402,7 @@ class TemplateTracker:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
-            if trust is not None or occluded or self.status != TRACKING:
+            if trust is not None or occluded or not clean or self.status != TRACKING:
                 # no new template from a patch partly invented or partly hidden, nor from
                 # a re-acquisition's first frame (the next frames confirm it or drop it)
                 pass
@@ -548,10 +558,30 @@ class TemplateTracker:
             out.append((daz * k, d_el * k))
         return out
 
-    def _note_size(self, stamp_s: float) -> None:
-        """Keep the last second of the designated box's size (log of its angles across):
-        in angles, since a box in view pixels looks larger toward the view's edges, and
-        a turn would pass for an approach."""
+    def _note_clean(self, residual: float, stamp_s: float) -> bool:
+        """Whether this fix is clean (CLEAN_RATIO); a clean one's residual and size are
+        kept (the last second of them), and it becomes the last clean fix."""
+        if self.status != TRACKING:
+            self._residuals = []  # re-acquired: the target may look otherwise now
+        recent = self._residuals
+        if recent:
+            typical = float(np.median([r for _, r in recent]))
+            if residual > CLEAN_RATIO * typical + CLEAN_MARGIN:
+                return False
+        recent.append((stamp_s, residual))
+        while stamp_s - recent[0][0] > 1.0:
+            recent.pop(0)
+        g = self._log_size()
+        self._clean = (stamp_s, g)
+        self._sizes.append((stamp_s, g))
+        while stamp_s - self._sizes[0][0] > 1.0:
+            self._sizes.pop(0)
+        return True
+
+    def _log_size(self) -> float:
+        """The log of the designated box's size in angles (rad; the geometric mean of its
+        width and height): in angles, since a box in view pixels looks larger toward the
+        view's edges, and a turn would pass for an approach."""
         view = self.lut.view
         cam = np.empty((4, 3))
         cam[:, :2] = _STATE_POINTS[5:] @ self.designated_corners()
@@ -561,9 +591,7 @@ class TemplateTracker:
         top, right, bottom, left = cam.tolist()  # angles are the same in any frame
         w = math.acos(max(-1.0, min(1.0, cosine(right, left))))
         h = math.acos(max(-1.0, min(1.0, cosine(top, bottom))))
-        self._sizes.append((stamp_s, math.log(max(w * h, 1e-12)) / 2))
-        while stamp_s - self._sizes[0][0] > 1.0:
-            self._sizes.pop(0)
+        return math.log(max(w * h, 1e-12)) / 2
 
     def _growth_per_s(self) -> float:
         """d log(size) / dt over the last second tracked (what an approach does to the
@@ -1072,6 +1100,7 @@ class TemplateTracker:
             residual = self._refine(lowpass(raw, s), origin)
             if residual <= p.max_residual and self._sane(np.eye(2) * s, residual):
                 self._a_hist = []
+                self._residuals = []  # the target may look otherwise now
                 az, el = self.lut.view.pixel_to_direction_fast(*self.b)
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
                 self._last_good_s = stamp_s
