@@ -48,6 +48,8 @@ TUNE = [
     "cart_weave_astronaut",
     "quad_van_coffee",
     "turn_blur_camera",
+    "bloom_halo_chelsea",
+    "text_noise_weave",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -440,3 +440,47 @@ def test_fits_as_an_occluder_arrives_do_not_size_the_search_after_the_loss():
     assert st.status == TRACKING
     size = st.corners_view_px[1, 0] - st.corners_view_px[0, 0]
     assert size == pytest.approx(40 * math.exp(24 * k), rel=0.03)
+
+
+def _ncc(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a - a.mean(), b - b.mean()
+    return float((a * b).sum() / math.sqrt((a * a).sum() * (b * b).sum()))
+
+
+def test_a_template_cut_from_a_noisy_frame_is_averaged_over_the_next_clean_fixes():
+    """Noise of 30 grey levels: the template becomes the mean of the first aligned
+    patches, and so closer to the noise-free target than the one frame it was cut from.
+    In noise-free frames it stays the cut (averaging would only add alignment error)."""
+    img = scene().astype(np.float64)
+    rng = np.random.default_rng(3)
+
+    def noisy():
+        return np.clip(img + rng.normal(0.0, 30.0, img.shape), 0, 255).astype(np.uint8)
+
+    clean, _ = tracker()
+    clean.start(img.astype(np.uint8), identity_lut(), (130, 80, 40, 40))
+    t, lut = tracker()
+    t.start(noisy(), lut, (130, 80, 40, 40))
+    cut = t.T.copy()
+    for i in range(1, 12):
+        assert t.update(noisy(), i / 15).status == TRACKING
+    assert t._T_frames > 4
+    assert _ncc(t.T, clean.T) > _ncc(cut, clean.T) + 0.03
+    for i in range(1, 12):
+        clean.update(img.astype(np.uint8), i / 15)
+    assert clean._T_frames == 1
+
+
+def test_a_warp_carried_toward_the_views_edge_keeps_its_size_in_angles():
+    """A view magnifies toward its edges (1 / cos^2 across, 1 / cos up, at the horizon):
+    a warp moved there, as a coasting guess moves it, grows by as much."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    A = t.A.copy()
+    dx = 120.0
+    t._move_to((t.b[0] + dx, t.b[1]))
+    theta = math.atan2(dx, 175.0)
+    assert t.A[0, 0] / A[0, 0] == pytest.approx(1 / math.cos(theta) ** 2, rel=0.01)
+    assert t.A[1, 1] / A[1, 1] == pytest.approx(1 / math.cos(theta), rel=0.01)
+    assert abs(t.A[0, 1]) < 0.01 * A[0, 0] and abs(t.A[1, 0]) < 0.01 * A[0, 0]

@@ -82,7 +82,7 @@ DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut
 LOOKALIKE_EVERY = 25  # tracked frames between scans for look-alikes about the target
 LOOKALIKE_DEG = 3.0  # a re-lock this near where a look-alike should be is the look-alike
 LOOKALIKE_MEMORY_S = 6.0  # one unseen by a scan (hidden, say) is remembered this long
-MIN_TRUSTED = 0.4  # of a template's samples, the share that must be the camera's own
+MIN_TRUSTED = 0.25  # of a template's samples, the share that must be the camera's own
 # a body that rolled while the target was hidden turns it in the view: each recovery frame
 # tries one of these turns (deg) beside the held one; 12 deg steps leave at most 6 deg for
 # the correlation, which holds, and the alignment takes the rest
@@ -109,6 +109,8 @@ RESHAPE_MAX_RESIDUAL = 0.3
 # sizes the search after a loss, and its patch is no template
 CLEAN_RATIO = 2.0
 CLEAN_MARGIN = 0.05
+AVERAGE_FRAMES = 8  # a template is the mean of its cut and the next clean aligned patches
+AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
 
 
 @dataclass(frozen=True)
@@ -244,6 +246,36 @@ class TemplateTracker:
         nx, ny = self.n
         # template with a one-sample border, for central-difference gradients
         T = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
+        self._set_template(T)
+        self._T_mean, self._T_frames = T, 1
+        self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
+        self.cut_size = self._axis_scales()
+
+    def _average_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
+        """A template cut from one frame holds that frame's noise, and matches the next
+        noisy frame the worse for it: over the first AVERAGE_FRAMES clean fixes after a
+        cut, in noisy frames (AVERAGE_MIN_RESIDUAL), the template becomes the mean of the
+        patches aligned so far (normalised correlation is blind to the gain between them)."""
+        if self._T_frames >= AVERAGE_FRAMES:
+            return
+        recent = [r for _, r in self._residuals]
+        if not recent or float(np.median(recent)) < AVERAGE_MIN_RESIDUAL:
+            # frames this clean gain nothing, and every patch added carries its alignment's
+            # error into the template (a turn's blur biases it the turn's way)
+            return
+        nx, ny = self.n
+        patch = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
+        k = self._T_frames
+        mean = (self._T_mean * k + patch) / (k + 1)
+        try:
+            self._set_template(mean)
+        except TrackingError:
+            return  # keep the template it had
+        self._T_mean, self._T_frames = mean, k + 1
+
+    def _set_template(self, T: np.ndarray) -> None:
+        """The template from its samples with a one-sample border (grey levels), its
+        steepest descent images and the alignment's step precomputed."""
         core = T[1:-1, 1:-1]
         Tn = (T - core.mean()) / max(core.std(), 1e-6)  # normalised as the core is
         gx = (Tn[1:-1, 2:] - Tn[1:-1, :-2]) / 2
@@ -257,13 +289,11 @@ class TemplateTracker:
         self.T = ((core - core.mean()) / max(core.std(), 1e-6)).astype(np.float32)
         self.T_u8 = np.clip(core, 0, 255).astype(np.float32)
         self._sd = sd  # (n, 6): for the weighted alignment (bloom over the window)
-        self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
         self.step = np.linalg.inv(Hm) @ sd.T  # (6, n): the parameter step per unit error
         # the step of a normalised error ((w - mean) / std - T) is
         # (step @ w - mean * step_sum) / std - step_T: no error image per iteration
         self._step_sum = self.step.sum(axis=1)
         self._step_T = self.step @ self.T.reshape(-1)
-        self.cut_size = self._axis_scales()
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
         nx, ny = self.n
@@ -330,7 +360,7 @@ class TemplateTracker:
                 self._coast_guess(stamp_s)
         scale = self._scale()
         R = self._search_samples(scale * min(scales), radius)
-        rect = self._window_rect(R + 2)
+        rect = self._turned_window_rect(R + 2, turns)
         self._image_shape = image.shape[:2]
         image = self._debloomed(image, bands, rect)
         raw, origin = self._roi_rect(image, rect)
@@ -359,7 +389,7 @@ class TemplateTracker:
             rho >= p.min_correlation
             and residual <= p.max_residual
             and not rising
-            and self._sane(A_searched, residual)
+            and self._sane(residual, A_searched, A_pre)
         )
         occluded = False
         if ok and residual > CENTRE_CHECK_RESIDUAL and trust is None and self._T_trust is None:
@@ -386,7 +416,7 @@ class TemplateTracker:
                 ok = (
                     rho >= OCCLUDED_MIN_CORRELATION
                     and rising <= p.max_residual_rise_per_s
-                    and self._sane(A_start, residual)
+                    and self._sane(residual, A_start, A_pre)
                 )
                 occluded = ok
         t3 = time.perf_counter()
@@ -412,6 +442,7 @@ class TemplateTracker:
             elif residual > RESHAPE_MAX_RESIDUAL or not self._maybe_recut(
                 raw, origin, stamp_s, image
             ):
+                self._average_template(roi, origin)
                 self._since_drift += 1
                 if self._since_drift >= DRIFT_EVERY:
                     self._since_drift = 0
@@ -456,8 +487,30 @@ class TemplateTracker:
         px = self.lut.view.direction_to_pixel_fast(az + az_rate * (stamp_s - t0), el)
         view = self.lut.view
         if px is not None and 0 <= px[0] <= view.width - 1 and 0 <= px[1] <= view.height - 1:
-            self.b = np.array(px)
+            self._move_to(px)
             self._maybe_transfer()  # near the edge: a view that holds the window
+
+    def _move_to(self, px) -> None:
+        """Carry the warp to view pixel px, its size and shape in angles kept: a view
+        magnifies toward its edges (by 1.3 at 28 degrees off its axis), and a target
+        coasted there is searched for at the size it has there."""
+        m0, m1 = self._pixels_per_rad(self.b), self._pixels_per_rad(px)
+        if m0 is not None and m1 is not None:
+            self.A = m1 @ np.linalg.solve(m0, self.A)
+        self.b = np.array(px, dtype=np.float64)
+
+    def _pixels_per_rad(self, px) -> np.ndarray | None:
+        """(2, 2): view pixels per radian across (azimuth, scaled by the cosine of the
+        elevation) and up (elevation) at view pixel px; None at the view's horizon."""
+        view = self.lut.view
+        az, el = view.pixel_to_direction_fast(float(px[0]), float(px[1]))
+        h = 1e-3
+        across = view.direction_to_pixel_fast(az + h / max(math.cos(el), 1e-6), el)
+        up = view.direction_to_pixel_fast(az, el + h)
+        if across is None or up is None:
+            return None
+        p = np.asarray(px, dtype=np.float64)
+        return np.column_stack([np.subtract(across, p), np.subtract(up, p)]) / h
 
     def _search(self, roi, origin, radius_px, scales, avoid=(), turns=(0.0,)):
         """Normalised correlation of the template over +-radius_px view pixels about b,
@@ -777,16 +830,17 @@ class TemplateTracker:
         """Variance-normalised warped image minus template; None if the patch is flat."""
         return normalised_error(self._sample(roi, origin, nx, ny), self.T)
 
-    def _sane(self, A_from: np.ndarray, residual: float) -> bool:
+    def _sane(self, residual: float, *A_from: np.ndarray) -> bool:
         """The warp is a view of a target: not mirrored, its centre in the view, and not
-        reshaped by the alignment beyond what one frame does (from A_from, where the
-        alignment started) unless it fits nearly perfectly: a collapsing warp fits
+        reshaped by the alignment beyond what one frame does from any of A_from (where
+        the alignment started, what was predicted: a search's turned hypothesis turned
+        back is no reshaping) unless it fits nearly perfectly: a collapsing warp fits
         anything a little (a view transfer's linearised warp is corrected, and fits)."""
         (a, b), (c, d) = self.A.tolist()
         det = a * d - b * c
         if not det > 0 or not math.isfinite(det):
             return False
-        step = float(np.linalg.norm(np.linalg.solve(A_from, self.A) - np.eye(2)))
+        step = min(float(np.linalg.norm(np.linalg.solve(A, self.A) - np.eye(2))) for A in A_from)
         if step > MAX_SHAPE_STEP and residual > BIG_STEP_MAX_RESIDUAL:
             return False
         x, y = self.b.tolist()
@@ -949,6 +1003,19 @@ class TemplateTracker:
             return 0, 0, view.width, view.height
         return x0, y0, x1, y1
 
+    def _turned_window_rect(self, pad: float, turns) -> tuple[int, int, int, int]:
+        """The view rectangle holding the template + pad samples turned by each of turns
+        (rad): a turned search samples the corners of a window the unturned one misses."""
+        A = self.A
+        rects = []
+        for turn in turns:
+            c, sn = math.cos(turn), math.sin(turn)
+            self.A = np.array([[c, -sn], [sn, c]]) @ A
+            rects.append(self._window_rect(pad))
+        self.A = A
+        x0s, y0s, x1s, y1s = zip(*rects, strict=True)
+        return min(x0s), min(y0s), max(x1s), max(y1s)
+
     def _disc_rect(self, rect) -> tuple[int, int, int, int]:
         """The camera-image rectangle (u0, v0, u1, v1) that a view rectangle reads."""
         x0, y0, x1, y1 = rect
@@ -1098,7 +1165,7 @@ class TemplateTracker:
                 self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2
             )
             residual = self._refine(lowpass(raw, s), origin)
-            if residual <= p.max_residual and self._sane(np.eye(2) * s, residual):
+            if residual <= p.max_residual and self._sane(residual, np.eye(2) * s):
                 self._a_hist = []
                 self._residuals = []  # the target may look otherwise now
                 az, el = self.lut.view.pixel_to_direction_fast(*self.b)
