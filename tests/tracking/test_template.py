@@ -412,7 +412,7 @@ def test_fits_as_an_occluder_arrives_do_not_size_the_search_after_the_loss():
     """An approach (the target grows 2 % a frame) tracked cleanly; then a wall slides in
     over one side: those fits, poorer than the recent ones, are not clean, so the last
     clean fix, which sizes the recovery search and measures the growth, stays the last
-    one before it. Hidden for four frames, the target is found again at the first frame
+    one before it. Hidden for five frames, the target is found again at the first frame
     it shows, at the size the approach has grown it to."""
     img = scene()
     t, lut = tracker(TrackerParams(predict=False))
@@ -427,12 +427,15 @@ def test_fits_as_an_occluder_arrives_do_not_size_the_search_after_the_loss():
     for i in range(1, 16):
         assert t.update(at(i), i * dt).status == TRACKING
     assert t._clean[0] == pytest.approx(15 * dt)
+    held = []
     for i in range(16, 19):  # the wall arrives from the right
         seen = at(i)
         x0 = 172 - 5 * (i - 16)
         seen[:, x0:] = brick[:, x0:]
-        t.update(seen, i * dt)
-    assert t._clean[0] <= 16 * dt + 1e-9
+        if t.update(seen, i * dt).status == TRACKING and i > 16:
+            held.append(t._clean[0])
+    assert held, "the wall's fits were not taken at all"  # else nothing is shown here
+    assert max(held) <= 16 * dt + 1e-9  # taken, but not clean
     hidden = brick.copy()
     for i in range(19, 24):
         assert t.update(hidden, i * dt).status != TRACKING

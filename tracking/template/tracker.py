@@ -11,9 +11,10 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 3. only the view window around the prediction is remapped from the disc, after
    blooming suppression of the disc rows that window reads;
 4. correlation search of +-16 px (+-32 px while recovering) bootstraps the translation;
-   while recovering, at the size the approach has grown it to, turned as a rolling
-   body would have turned it (RECOVERY_TURNS_DEG), and every other frame where the
-   turn at the loss would have carried it (coasting);
+   while recovering, at the size the approach has grown it to since the last clean
+   fix (CLEAN_RATIO), turned as a rolling body would have turned it
+   (RECOVERY_TURNS_DEG), and every other frame where the turn at the loss would have
+   carried it (coasting), its size in angles kept there;
 5. `affine_iterations` inverse-compositional updates (Hessian once per template);
 6. loss detection: the result is rejected when the variance-normalised residual is
    above 1, rises faster than a set rate, the correlation is under rho_min, or the
@@ -24,7 +25,9 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
    tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
    its size changes by more than SRmax (either way) or its shape drifts too far, never
-   from a patch that matches worse than RESHAPE_MAX_RESIDUAL;
+   from a patch that matches worse than RESHAPE_MAX_RESIDUAL or from a fix that is not
+   clean; in noisy frames the template is the mean of its cut and the next clean
+   aligned patches (AVERAGE_FRAMES);
 9. at each re-cut and every DRIFT_EVERY frames, once the box has grown, the first
    template is aligned over the whole designated box by a homography of its own
    coordinates (P), which takes out the drift in shape that the re-cuts carry and
@@ -109,7 +112,7 @@ RESHAPE_MAX_RESIDUAL = 0.3
 # sizes the search after a loss, and its patch is no template
 CLEAN_RATIO = 2.0
 CLEAN_MARGIN = 0.05
-AVERAGE_FRAMES = 8  # a template is the mean of its cut and the next clean aligned patches
+AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
 
 
@@ -248,14 +251,17 @@ class TemplateTracker:
         T = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
         self._set_template(T)
         self._T_mean, self._T_frames = T, 1
+        core = T[1:-1, 1:-1]
+        self._T_level = (float(core.mean()), float(core.std()))  # the cut's grey levels
         self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
         self.cut_size = self._axis_scales()
 
     def _average_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
         """A template cut from one frame holds that frame's noise, and matches the next
-        noisy frame the worse for it: over the first AVERAGE_FRAMES clean fixes after a
-        cut, in noisy frames (AVERAGE_MIN_RESIDUAL), the template becomes the mean of the
-        patches aligned so far (normalised correlation is blind to the gain between them)."""
+        noisy frame the worse for it: in noisy frames (the clean fixes' residual at least
+        AVERAGE_MIN_RESIDUAL), the template becomes the mean of its cut and the next clean
+        aligned patches, AVERAGE_FRAMES in all, each brought to the cut's grey levels (a
+        frame of high gain would outweigh the others)."""
         if self._T_frames >= AVERAGE_FRAMES:
             return
         recent = [r for _, r in self._residuals]
@@ -265,6 +271,9 @@ class TemplateTracker:
             return
         nx, ny = self.n
         patch = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
+        core = patch[1:-1, 1:-1]
+        mean, std = self._T_level  # each patch at the cut's level: every frame weighs alike
+        patch = (patch - core.mean()) * (std / max(float(core.std()), 1e-6)) + mean
         k = self._T_frames
         mean = (self._T_mean * k + patch) / (k + 1)
         try:
@@ -421,7 +430,9 @@ class TemplateTracker:
                 occluded = ok
         t3 = time.perf_counter()
         if ok:
-            clean = self._note_clean(residual, stamp_s)
+            # a fit about an occluder's band or a bloom's mask is over fewer samples:
+            # its residual is no baseline for whole-template fits
+            clean = trust is None and not occluded and self._is_clean(residual, stamp_s)
             self._misses = 0
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
@@ -433,8 +444,9 @@ class TemplateTracker:
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
             if trust is not None or occluded or not clean or self.status != TRACKING:
-                # no new template from a patch partly invented or partly hidden, nor from
-                # a re-acquisition's first frame (the next frames confirm it or drop it)
+                # no new template from a patch partly invented or partly hidden, or from a
+                # fix that is not clean, nor from a re-acquisition's first frame (the next
+                # frames confirm it or drop it)
                 pass
             elif self._T_trust is not None:
                 if residual <= RESHAPE_MAX_RESIDUAL:
@@ -447,6 +459,8 @@ class TemplateTracker:
                 if self._since_drift >= DRIFT_EVERY:
                     self._since_drift = 0
                     self._correct_drift(image)
+            if clean:
+                self._note_size(stamp_s)
             self._since_scan += 1
             if self._since_scan >= LOOKALIKE_EVERY and self.status == TRACKING:
                 self._since_scan = 0
@@ -611,25 +625,31 @@ class TemplateTracker:
             out.append((daz * k, d_el * k))
         return out
 
-    def _note_clean(self, residual: float, stamp_s: float) -> bool:
-        """Whether this fix is clean (CLEAN_RATIO); a clean one's residual and size are
-        kept (the last second of them), and it becomes the last clean fix."""
+    def _is_clean(self, residual: float, stamp_s: float) -> bool:
+        """Whether this fix is clean: its residual within CLEAN_RATIO x the median of
+        the last second's clean residuals + CLEAN_MARGIN (a clean one's residual is kept).
+        A baseline older than a second is forgotten, so that a lasting change of the
+        image (noise, a blurred turn) is clean again after a second."""
         if self.status != TRACKING:
             self._residuals = []  # re-acquired: the target may look otherwise now
         recent = self._residuals
+        while recent and stamp_s - recent[0][0] > 1.0:
+            recent.pop(0)
         if recent:
             typical = float(np.median([r for _, r in recent]))
             if residual > CLEAN_RATIO * typical + CLEAN_MARGIN:
                 return False
         recent.append((stamp_s, residual))
-        while stamp_s - recent[0][0] > 1.0:
-            recent.pop(0)
+        return True
+
+    def _note_size(self, stamp_s: float) -> None:
+        """A clean fix, after this frame's re-cut or drift correction: the last clean fix
+        (stamp, log size), and its size among the last second's for the growth rate."""
         g = self._log_size()
         self._clean = (stamp_s, g)
         self._sizes.append((stamp_s, g))
         while stamp_s - self._sizes[0][0] > 1.0:
             self._sizes.pop(0)
-        return True
 
     def _log_size(self) -> float:
         """The log of the designated box's size in angles (rad; the geometric mean of its
@@ -647,8 +667,8 @@ class TemplateTracker:
         return math.log(max(w * h, 1e-12)) / 2
 
     def _growth_per_s(self) -> float:
-        """d log(size) / dt over the last second tracked (what an approach does to the
-        target while it is hidden); 0 without enough of it. Fitted only when asked."""
+        """d log(size) / dt over the last second's clean fixes (what an approach does to
+        the target while it is hidden); 0 without enough of them. Fitted only when asked."""
         sizes = self._sizes
         if len(sizes) < 5 or sizes[-1][0] - sizes[0][0] < 0.3:
             return 0.0
@@ -697,7 +717,10 @@ class TemplateTracker:
                 n = wt.sum()
                 if n < MIN_TRUSTED * wt.size:
                     return math.inf, 0.0
-                H_inv = np.linalg.inv(sd.T @ (sd * wt[:, None]))
+                try:  # a narrow trusted strip may not constrain every parameter
+                    H_inv = np.linalg.inv(sd.T @ (sd * wt[:, None]))
+                except np.linalg.LinAlgError:
+                    return math.inf, 0.0
                 moved = 0.0
             w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
             mean = float((w * wt).sum() / n)
@@ -830,7 +853,7 @@ class TemplateTracker:
         """Variance-normalised warped image minus template; None if the patch is flat."""
         return normalised_error(self._sample(roi, origin, nx, ny), self.T)
 
-    def _sane(self, residual: float, *A_from: np.ndarray) -> bool:
+    def _sane(self, residual: float, A_from: np.ndarray, *more: np.ndarray) -> bool:
         """The warp is a view of a target: not mirrored, its centre in the view, and not
         reshaped by the alignment beyond what one frame does from any of A_from (where
         the alignment started, what was predicted: a search's turned hypothesis turned
@@ -840,7 +863,9 @@ class TemplateTracker:
         det = a * d - b * c
         if not det > 0 or not math.isfinite(det):
             return False
-        step = min(float(np.linalg.norm(np.linalg.solve(A, self.A) - np.eye(2))) for A in A_from)
+        step = min(
+            float(np.linalg.norm(np.linalg.solve(A, self.A) - np.eye(2))) for A in (A_from, *more)
+        )
         if step > MAX_SHAPE_STEP and residual > BIG_STEP_MAX_RESIDUAL:
             return False
         x, y = self.b.tolist()
@@ -1168,6 +1193,8 @@ class TemplateTracker:
             if residual <= p.max_residual and self._sane(residual, np.eye(2) * s):
                 self._a_hist = []
                 self._residuals = []  # the target may look otherwise now
+                self._sizes = []  # ... and its size is this fix's, not one from before
+                self._clean = (stamp_s, self._log_size())
                 az, el = self.lut.view.pixel_to_direction_fast(*self.b)
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
                 self._last_good_s = stamp_s
