@@ -124,13 +124,12 @@ def main() -> int:
     t0 = time.perf_counter()
     t._wide_search(imgs[1][0], imgs[1][1], None, t0)  # the first sweep builds the tables
     first = time.perf_counter() - t0
-    tables = t._wide  # the sweep's sector tables (tracking/template/wide_search.py), kept
+    # the sweep's sector tables (tracking/template/wide_search.py), built once and kept
+    # while a wide search goes on: a sweep that finds the target drops them, so the
+    # later sweeps are timed on tables made outside the timing
+    tables = t._new_wide_search(imgs[1][1])
     sweeps = []
     for img, ts in imgs[2:12]:
-        if tables is None:  # the first sweep found it: build the tables outside the timing
-            t.status = WIDE_SEARCH
-            t._wide_search(img, ts, None, time.perf_counter())
-            tables = t._wide
         t.status, t._wide = WIDE_SEARCH, tables
         t0 = time.perf_counter()
         t._wide_search(img, ts, None, t0)

@@ -1146,20 +1146,7 @@ class TemplateTracker:
         """Search every 20 deg sector of azimuth for the template (vehicle stopped)."""
         p = self.params
         if self._wide is None:
-            view = self.lut.view
-            s = self._scale()
-            az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
-            self._wide = WideSearch(
-                self.camera,
-                view,
-                az0,
-                el0,
-                s,
-                self.n,
-                self._search_samples(s),
-                p.wide_sector_deg,
-                stamp_s,
-            )
+            self._wide = self._new_wide_search(stamp_s)
         w = self._wide
         if bands is None and p.suppress_blooming:
             bands = find_bloomed_columns(image)
@@ -1213,6 +1200,24 @@ class TemplateTracker:
             status, stamp_s, math.inf, float(rho), time.perf_counter() - t0, self._window_box()
         )
         return self.state
+
+    def _new_wide_search(self, stamp_s: float) -> WideSearch:
+        """The sweep's sector tables, about where the target was last seen (built once
+        per wide search, and kept while it goes on)."""
+        view = self.lut.view
+        s = self._scale()
+        az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
+        return WideSearch(
+            self.camera,
+            view,
+            az0,
+            el0,
+            s,
+            self.n,
+            self._search_samples(s),
+            self.params.wide_sector_deg,
+            stamp_s,
+        )
 
     def _wide_candidate(self, peaks):
         """(rho, sector, ray) of the peak to try, or (best rho, None, None): none where a
