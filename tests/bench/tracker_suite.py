@@ -50,6 +50,7 @@ TUNE = [
     "turn_blur_camera",
     "bloom_halo_chelsea",
     "text_noise_weave",
+    "pole_weave_camera",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -487,3 +487,22 @@ def test_a_warp_carried_toward_the_views_edge_keeps_its_size_in_angles():
     assert t.A[0, 0] / A[0, 0] == pytest.approx(1 / math.cos(theta) ** 2, rel=0.01)
     assert t.A[1, 1] / A[1, 1] == pytest.approx(1 / math.cos(theta), rel=0.01)
     assert abs(t.A[0, 1]) < 0.01 * A[0, 0] and abs(t.A[1, 0]) < 0.01 * A[0, 0]
+
+
+def test_a_target_whose_centre_a_pole_hides_is_followed_but_not_claimed():
+    """A pole over the designated centre while the target moves on 2 px a frame: never
+    claimed (what the operator chose is not seen), but the warp follows the target, so
+    that it is taken again where it is the frame the pole has gone."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    c = np.array([150.0, 100.0])
+    for i in range(1, 9):
+        shift = np.array([2.0 * i, 0.0])
+        moved = warp_about(img, np.eye(2), c, shift)
+        st = t.update(_pole(moved, int(c[0] + shift[0]) - 6, 12), i / 15)
+        assert st.status != TRACKING
+    assert np.max(np.abs(t.b - (c + shift))) < 1.0  # followed behind the pole
+    st = t.update(warp_about(img, np.eye(2), c, shift), 9 / 15)
+    assert st.status == TRACKING
+    assert np.max(np.abs(st.corners_view_px.mean(axis=0) - (c + shift))) < 0.3

@@ -227,6 +227,7 @@ class TemplateTracker:
         self.first_size = self._designated_size()
         self.size_history = [SizeEvent(stamp_s, *self.first_size, "start")]
         self._last_good_s = stamp_s
+        self._last_seen_s = stamp_s  # seen, claimed or not (its centre hidden)
         self._last_residual = (0.0, stamp_s)
         az, el = ray_to_direction(view.pixel_to_ray(self.b))
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
@@ -401,10 +402,12 @@ class TemplateTracker:
             and self._sane(residual, A_searched, A_pre)
         )
         occluded = False
+        hidden_centre = False  # matched where the target is, its centre behind something
         if ok and residual > CENTRE_CHECK_RESIDUAL and trust is None and self._T_trust is None:
             # matched, but its centre hidden? (a bloom's band is the bloom's business: the
             # samples it invented count for nothing already)
-            ok = not self._occluder_columns(roi, origin)[1]  # (the band, its centre)
+            hidden_centre = self._occluder_columns(roi, origin)[1]  # (the band, its centre)
+            ok = not hidden_centre
         elif not ok and rho_search >= OCCLUDER_MIN_CORRELATION and p.aligner == "ic":
             # from the search's peak, from each half's (an occluder over one half pulls
             # the whole template's peak off the target), then from the prediction
@@ -465,6 +468,17 @@ class TemplateTracker:
             if self._since_scan >= LOOKALIKE_EVERY and self.status == TRACKING:
                 self._since_scan = 0
                 self._scan_lookalikes(image, stamp_s)
+        elif hidden_centre:
+            # not claimed (what the operator chose is not seen), but the target is there:
+            # the prediction follows it (a turn reversing behind a pole), and the coasting
+            # guess takes the motion seen last; the recovery's clock waits
+            self._a_hist = hist0
+            az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+            self.kf.update(float(az), float(el))
+            self._coast = (*self.kf.rates_rad_s, stamp_s)
+            self._misses = 0
+            self._last_seen_s = stamp_s
+            status = RECOVERING
         else:
             self.A, self.b, self.lut, self._a_hist = A0, b0, lut0, hist0
             if self.status == TRACKING:  # the motion at the loss, for the coasting guess
@@ -473,7 +487,7 @@ class TemplateTracker:
             status = RECOVERING
             if self.status == WIDE_SEARCH:
                 status = WIDE_SEARCH  # the sweep goes on (its tables are kept)
-            elif stamp_s - self._last_good_s > p.recover_for_s:
+            elif stamp_s - max(self._last_good_s, self._last_seen_s) > p.recover_for_s:
                 status = WIDE_SEARCH
                 self._wide = None
         self.status = status
