@@ -125,6 +125,7 @@ class MavlinkQuadrotorPeer:
         self.stream_since_s = math.inf
         self._velocity_active = False
         self._stop = threading.Event()
+        self._send_lock = threading.Lock()
         self._t0 = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="mavlink-peer", daemon=True)
 
@@ -150,23 +151,31 @@ class MavlinkQuadrotorPeer:
                 self.counters["receive_errors"] += 1
                 msg = None
             now = time.monotonic()
-            if msg is not None:
-                try:
-                    self._handle(msg, now)
-                except (ValueError, OverflowError, AttributeError):  # e.g. NaN mode numbers
-                    self.counters["bad_commands"] += 1
-            self.plant.advance(now - last)
-            last = now
-            self._rules(now)
-            if self.silent:
-                continue
-            if now >= next_hb:
-                next_hb = now + 1.0
-                self._heartbeat()
-            self._telemetry(now)
-            if self.garbage_every_s and now >= next_garbage:
-                next_garbage = now + self.garbage_every_s
-                self._garbage()
+            with self._send_lock:  # what inject() sends never shares a sequence number
+                if msg is not None:
+                    try:
+                        self._handle(msg, now)
+                    except (ValueError, OverflowError, AttributeError):  # NaN mode numbers
+                        self.counters["bad_commands"] += 1
+                self.plant.advance(now - last)
+                last = now
+                self._rules(now)
+                if self.silent:
+                    continue
+                if now >= next_hb:
+                    next_hb = now + 1.0
+                    self._heartbeat()
+                self._telemetry(now)
+                if self.garbage_every_s and now >= next_garbage:
+                    next_garbage = now + self.garbage_every_s
+                    self._garbage()
+
+    def inject(self, send) -> None:
+        """Send what send(mav) sends, from any thread, between the peer's own messages:
+        two threads sending through one connection can number two messages alike, and
+        the vehicle rightly takes the second for a repeat (late_packets)."""
+        with self._send_lock:
+            send(self.conn.mav)
 
     def _heartbeat(self) -> None:
         st = self.plant.state

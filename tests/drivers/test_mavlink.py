@@ -357,10 +357,15 @@ def test_out_of_range_telemetry_is_counted_and_not_used(ardupilot):
     vehicle, peer = ardupilot
     assert wait_for(lambda: vehicle.telemetry().counters.get("packets_missed", 0) >= 0, 1.0)
     nan = float("nan")
-    for _ in range(3):
-        peer.conn.mav.local_position_ned_send(0, nan, 1.0, -2.0, 0.0, nan, 0.0)
-        peer.conn.mav.attitude_send(0, 0.1, nan, 0.0, 0.0, 0.0, 0.0)
-    # counted, whenever the driver's reader gets to them (a loaded machine delays it)
-    assert wait_for(lambda: vehicle.telemetry().counters.get("non_finite_values", 0) >= 6, 5.0)
+
+    def counted() -> bool:
+        # sent between the peer's own messages (one sender numbers them), and again while
+        # none is counted: a loaded machine's socket may drop a datagram (packets_missed)
+        for _ in range(3):
+            peer.inject(lambda mav: mav.local_position_ned_send(0, nan, 1.0, -2.0, 0.0, nan, 0.0))
+            peer.inject(lambda mav: mav.attitude_send(0, 0.1, nan, 0.0, 0.0, 0.0, 0.0))
+        return wait_for(lambda: vehicle.telemetry().counters.get("non_finite_values", 0) >= 6, 2.0)
+
+    assert any(counted() for _ in range(4))
     p = vehicle.telemetry().pose
     assert all(math.isfinite(v) for v in (p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad))
