@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import statistics
 import time
 from dataclasses import dataclass, field
 
@@ -70,6 +71,7 @@ from tracking.template.warp import (
     normalised_error,
     peak,
     sample_affine,
+    turned,
 )
 from tracking.template.wide_search import WideSearch
 from tracking.views import (
@@ -266,7 +268,7 @@ class TemplateTracker:
         if self._T_frames >= AVERAGE_FRAMES:
             return
         recent = [r for _, r in self._residuals]
-        if not recent or float(np.median(recent)) < AVERAGE_MIN_RESIDUAL:
+        if not recent or statistics.median(recent) < AVERAGE_MIN_RESIDUAL:
             # frames this clean gain nothing, and every patch added carries its alignment's
             # error into the template (a turn's blur biases it the turn's way)
             return
@@ -549,8 +551,7 @@ class TemplateTracker:
         A_base = self.A
         best = (-1.0, A_base, np.zeros(2))
         for k, turn in itertools.product(scales, turns):
-            c, sn = math.cos(turn), math.sin(turn)
-            self.A = np.array([[c, -sn], [sn, c]]) @ A_base * k
+            self.A = turned(A_base, turn) * k
             s = self._scale()
             R = self._search_samples(s, radius_px)
             window = self._sample(roi, origin, nx + 2 * R, ny + 2 * R)
@@ -650,7 +651,7 @@ class TemplateTracker:
         while recent and stamp_s - recent[0][0] > 1.0:
             recent.pop(0)
         if recent:
-            typical = float(np.median([r for _, r in recent]))
+            typical = statistics.median(r for _, r in recent)
             if residual > CLEAN_RATIO * typical + CLEAN_MARGIN:
                 return False
         recent.append((stamp_s, residual))
@@ -1048,8 +1049,7 @@ class TemplateTracker:
         A = self.A
         rects = []
         for turn in turns:
-            c, sn = math.cos(turn), math.sin(turn)
-            self.A = np.array([[c, -sn], [sn, c]]) @ A
+            self.A = turned(A, turn)
             rects.append(self._window_rect(pad))
         self.A = A
         x0s, y0s, x1s, y1s = zip(*rects, strict=True)

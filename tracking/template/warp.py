@@ -38,6 +38,12 @@ def compose_inverse(A: np.ndarray, b: np.ndarray, dp: np.ndarray):
     )
 
 
+def turned(A: np.ndarray, turn_rad: float) -> np.ndarray:
+    """The 2 x 2 warp A turned by turn_rad in the view (counter-clockwise on screen axes)."""
+    c, s = math.cos(turn_rad), math.sin(turn_rad)
+    return np.array([[c, -s], [s, c]]) @ A
+
+
 def mean_square(e: np.ndarray) -> float:
     """Mean of the squared values of an error image."""
     return cv2.norm(e, cv2.NORM_L2SQR) / e.size
