@@ -51,6 +51,13 @@ TUNE = [
     "bloom_halo_chelsea",
     "text_noise_weave",
     "pole_weave_camera",
+    "turn_approach_rocket",
+    "pole_turn_coffee",
+    "van_turn_astronaut",
+    "pole_weave_rocket",
+    "quad_pole_rocket",
+    "s_curve_coffee",
+    "s_curve_astronaut",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -506,3 +506,126 @@ def test_a_target_whose_centre_a_pole_hides_is_followed_but_not_claimed():
     st = t.update(warp_about(img, np.eye(2), c, shift), 9 / 15)
     assert st.status == TRACKING
     assert np.max(np.abs(st.corners_view_px.mean(axis=0) - (c + shift))) < 0.3
+
+
+def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
+    """A pole slides in over the template's left side, 2 px a frame, while the target
+    stays put. Its first columns raise the residual only a little, and the plain fit
+    passes: it is checked for a band once it is not clean, and the rest is aligned on its
+    own, so the box stays within a third of a pixel of the target until the pole reaches
+    its centre (after a frame that passed for clean, within a pixel); nor does the pole
+    get into the template."""
+    img = scene()
+    t, lut = tracker()
+    box = (130, 80, 40, 40)
+    t.start(img, lut, box)
+    T = t.T.copy()
+    x, y, w, h = box
+    expected = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+    for i in range(1, 10):
+        st = t.update(_pole(img, 116, 12 + 2 * i), i / 15)  # its right edge reaches x = 146
+        assert st.status == TRACKING
+        assert np.abs(st.corners_view_px - expected).max() < (0.33 if i > 2 else 1.0), i
+    assert np.array_equal(t.T, T)
+
+
+def test_a_followed_target_keeps_its_shape_behind_the_pole():
+    """While the pole hides the designated centre, the fit about it is pulled out of
+    shape: the track follows where the target is, but the warp keeps its own size."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    A = t.A.copy()
+    c = np.array([150.0, 100.0])
+    for i in range(1, 6):
+        shift = np.array([2.0 * i, 0.0])
+        t.update(_pole(warp_about(img, np.eye(2), c, shift), int(c[0] + shift[0]) - 8, 16), i / 15)
+    assert np.abs(t.A - A).max() < 0.01 * A[0, 0]  # the fits about it moved it by 2 %
+
+
+def test_the_drift_correction_leaves_out_a_pole_across_the_box():
+    """As the drift correction test, with a pole across a sixth of the grown box: the
+    first template is aligned on the rest, and the corners come back within half a pixel
+    (a band across the box used to refuse the correction, and the drift stayed)."""
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False))
+    box = (135.0, 85.0, 30.0, 30.0)
+    t.start(img, lut, box)
+    c = np.array([150.0, 100.0])
+    for k, s in enumerate([1.15, 1.3, 1.45, 1.6]):
+        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
+    assert st.status == TRACKING and t.recuts >= 1
+    t.D = t.D @ np.diag([1.08, 0.95])
+    x, y, w, h = box
+    expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
+    assert np.abs(t.designated_corners() - expected).max() > 1.0
+    poled = _pole(warp_about(img, np.eye(2) * 1.6, c, np.zeros(2)), 158, 8)
+    for _ in range(3):
+        t._correct_drift(poled)
+    assert t.drift_corrections >= 1
+    assert np.abs(t.designated_corners() - expected).max() < 0.5
+
+
+def test_a_template_far_off_its_views_axis_moves_to_a_nearer_view(tmp_path):
+    """A point turn carries a large poster across the views: each time its template
+    reaches MAX_OFF_AXIS_DEG off its view's axis it moves to a nearer bank view, long
+    before the view's edge (40 deg), where a pinhole view bends it most."""
+    from drivers.sim.record import record
+    from tracking.evaluate import run_tracker, score_rows
+    from tracking.evaluation.sequence import load_sequence
+    from tracking.template.tracker import MAX_OFF_AXIS_DEG
+
+    seq = load_sequence(
+        record(_scenario(tmp_path, 20.0, -25.0, 2.5), tmp_path / "s", progress=False)
+    )
+    rows = run_tracker(seq)
+    assert score_rows(seq, rows).success_at_1_5 >= 0.95
+    tr = TemplateTracker(seq.camera, TrackerParams(), None)
+    st = tr.start(seq.image(0), ViewLUT.build(seq.camera, seq.init.view), seq.init.box, 0.0)
+    from tracking.views import ViewBank
+
+    tr.bank = ViewBank(seq.camera, width=seq.init.view.width, height=seq.init.view.height)
+    worst = 0.0
+    for i in range(1, len(seq.frame_paths)):
+        st = tr.update(seq.image(i), float(seq.truth.time_s[i]))
+        v = st.view
+        r = np.hypot(*(st.corners_view_px - [(v.width - 1) / 2, (v.height - 1) / 2]).T)
+        worst = max(worst, math.degrees(math.atan2(float(r.max()), v.f)))
+    assert tr.transfers >= 2
+    assert worst < MAX_OFF_AXIS_DEG + 3.0  # a frame's turn (1.7 deg) past the bar at most
+
+
+def test_a_box_squashed_far_from_the_first_ones_shape_is_a_loss():
+    """The target squashed across, 10 % a frame: the box follows it for a while, is not
+    re-cut once its aspect is 1.5 times the first box's, and past 2.5 times it is a loss
+    (a box collapsing onto a pole's edge, not a view of the target)."""
+    from tracking.template.tracker import MAX_ASPECT
+
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    c = np.array([150.0, 100.0])
+    statuses, aspects = [], []
+    for i in range(1, 16):
+        st = t.update(warp_about(img, np.diag([0.9**i, 1.0]), c, np.zeros(2)), i / 15)
+        statuses.append(st.status)
+        if st.status == TRACKING:
+            w, h = box_wh(st.corners_view_px)
+            aspects.append(h / w)
+    assert statuses[0] == TRACKING and statuses[-1] != TRACKING
+    assert max(aspects) < MAX_ASPECT * 1.05
+
+
+def box_wh(corners: np.ndarray) -> tuple[float, float]:
+    return float(corners[1, 0] - corners[0, 0]), float(corners[3, 1] - corners[0, 1])
+
+
+def test_a_search_about_a_tiny_warp_stays_bounded():
+    """A warp shrunk far below a view pixel a sample would make the search's window in
+    samples, and its time, grow without bound: the reach is capped."""
+    from tracking.template.tracker import MAX_SEARCH_SAMPLES
+
+    t, lut = tracker()
+    t.start(scene(), lut, (130, 80, 40, 40))
+    assert t._search_samples(0.01, 64) == MAX_SEARCH_SAMPLES
+    assert t._search_samples(1.0, 32) == 32

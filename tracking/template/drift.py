@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracking.template.occluder import occluder_band
+from tracking.template.occluder import MAX_OCCLUDED, occluder_band
 from tracking.template.warp import mean_square, normalised_error, sample_homography
 
 DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
@@ -70,16 +70,50 @@ class FirstTemplate:
     ) -> np.ndarray | None:
         """P refined so that the first template matches roi (view pixels from `origin`,
         already low-passed at the template's sampling); None when the template does not
-        match (residual over max_residual), something stands across it or the patch is
-        flat."""
+        match (residual over max_residual) or the patch is flat. Where something upright
+        stands across the box (an occluder's band), the alignment runs again without its
+        columns, which would pull the correction with them; that fit is kept only when
+        the rest then matches better than the whole box did."""
+        P_whole = self._refine(roi, origin, aff, P, n, iterations, None)
+        e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n)
+        if e is None:
+            return None
+        residual, P_out = mean_square(e), P_whole
+        found = occluder_band(e)
+        if found is not None:
+            band = found[1]
+            if band.mean() > MAX_OCCLUDED:
+                return None
+            keep = np.tile(~band, n[1])
+            P_rest = self._refine(roi, origin, aff, P, n, iterations, keep)
+            e = None if P_rest is None else self._error(roi, origin, aff, P_rest, n)
+            if e is None or mean_square(e.reshape(-1)[keep]) >= residual:
+                return None
+            residual, P_out = mean_square(e.reshape(-1)[keep]), P_rest
+        return None if residual > max_residual else P_out
+
+    def _error(self, roi, origin, aff, P, n) -> np.ndarray | None:
         nx, ny = n
+        M = self.to_view(aff, P)
+        return normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
+
+    def _refine(self, roi, origin, aff, P, n, iterations, keep) -> np.ndarray | None:
+        """Inverse-compositional Gauss-Newton on P over the samples in keep (all: None)."""
+        sd_T, H_inv = self.sd_T, self.H_inv
+        if keep is not None:
+            # affine only: the projective terms would bend the box freely where the
+            # left-out columns no longer hold it
+            sd_T = sd_T[:6, keep]
+            H_inv = np.zeros((8, 8))
+            H_inv[:6, :6] = np.linalg.pinv(sd_T @ sd_T.T)
+            sd_T = np.vstack([sd_T, np.zeros((2, sd_T.shape[1]))])
         P = P.copy()
         for _ in range(iterations):
-            M = self.to_view(aff, P)
-            e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
+            e = self._error(roi, origin, aff, P, n)
             if e is None:
                 return None
-            dp = self.H_inv @ (self.sd_T @ e.reshape(-1))
+            e = e.reshape(-1)
+            dp = H_inv @ (sd_T @ (e if keep is None else e[keep]))
             step = np.array(
                 [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1]]
             )
@@ -87,12 +121,6 @@ class FirstTemplate:
             P /= P[2, 2]
             if np.abs(dp).max() < 1e-4:
                 break
-        M = self.to_view(aff, P)
-        e = normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
-        if e is None or mean_square(e) > max_residual:
-            return None
-        if occluder_band(e) is not None:
-            return None  # something across the box would pull the correction with it
         return P
 
 

@@ -11,7 +11,8 @@ import numpy as np
 OCCLUDER_RATIO = 4.0
 OCCLUDER_MIN = 0.6
 # of the template's columns, the band's core (not its edges): past it too little is left
-MAX_OCCLUDED = 0.4
+# (one coming in from a side has reached the designated centre by then anyway)
+MAX_OCCLUDED = 0.5
 
 
 def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:

@@ -100,6 +100,10 @@ HALF_MIN_CORRELATION = 0.7  # a half of the template's peak that is worth a star
 # what is left beside an occluder must match as well as a whole target does: a half-seen
 # look-alike or a misalignment matches at rho 0.8 over a part chosen to fit
 OCCLUDED_MIN_CORRELATION = 0.9
+# a fit that passed is taken about a band only when that leaves at most this share of its
+# residual: an occluder's columns carry most of it (what remains is the target's noise),
+# a thin bright feature a little misaligned carries about half
+BAND_MAX_LEFT = 1.0 / 3.0
 CENTRE_CHECK_RESIDUAL = 0.15  # a match this poor is checked for a band over its centre
 COAST_MIN_RATE_DEG_S = 3.0  # slower than this, the held prediction is as good a guess
 # ||A_from^-1 A - I|| (Frobenius): 18 % in size, 10 deg of turn or 0.25 of skew in a frame
@@ -114,6 +118,18 @@ RESHAPE_MAX_RESIDUAL = 0.3
 # sizes the search after a loss, and its patch is no template
 CLEAN_RATIO = 2.0
 CLEAN_MARGIN = 0.05
+# a template reaching this far off its view's axis (deg, at its farthest corner; a bank
+# view's half field is 40 deg) is moved to the bank view nearest it: a pinhole view
+# magnifies toward its edges, and bends a large template there beyond an affine warp
+MAX_OFF_AXIS_DEG = 34.0
+OFF_AXIS_MARGIN_DEG = 5.0  # ... when that view holds it this much nearer its axis
+# the designated box's aspect (in angles) against the first box's: a target seen this
+# much more obliquely is a box collapsing onto something else (a pole passing close), not
+# the target; past the first bound it is not cut again, past the second it is a loss
+RECUT_MAX_ASPECT = 1.5
+MAX_ASPECT = 2.5
+MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
+REACQUIRE_MAX_RESIDUAL = 0.3  # a re-lock's alignment fits at least this well (or as before)
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
 
@@ -243,6 +259,9 @@ class TemplateTracker:
         self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
         self._residuals: list[tuple[float, float]] = []  # (stamp, residual) of clean fixes
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
+        w, h = self._box_angles()
+        self._first_log_aspect = math.log(w / h)
+        self._loss_bar = math.inf  # the clean bar when the target was last lost
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -363,7 +382,12 @@ class TemplateTracker:
             # the size it has grown to since the last clean fix (the fixes after it, as an
             # occluder arrived, shrank the warp)
             t_clean, g_clean = self._clean
-            g = g_clean + self._growth_per_s() * (stamp_s - t_clean) - self._log_size()
+            grown = self._growth_per_s() * (stamp_s - t_clean)
+            if self._misses % 4 >= 2:
+                # every other pair of misses at the size it had then: a rate measured on
+                # fits that were going wrong (a pole creeping in) runs away over seconds
+                grown = 0.0
+            g = g_clean + grown - self._log_size()
             self.A = A0 * math.exp(max(-1.0, min(1.0, g)))
             scales = p.recovery_scales
             turn = RECOVERY_TURNS_DEG[(self._misses - 1) // 2 % len(RECOVERY_TURNS_DEG)]
@@ -395,8 +419,11 @@ class TemplateTracker:
         if self.status != TRACKING:
             # the correlation where the alignment put it (unit-variance patches: SSD = 2 - 2 rho),
             # when better than the search's: a turned or resized target scores low at the
-            # search's coarse warp
-            rho = max(rho, 1.0 - 0.5 * residual)
+            # search's coarse warp. Only as good a fit as the target's were before the loss
+            # (or REACQUIRE_MAX_RESIDUAL): a poorer one is something else, or the target
+            # half behind what hid it
+            if residual <= max(REACQUIRE_MAX_RESIDUAL, self._loss_bar):
+                rho = max(rho, 1.0 - 0.5 * residual)
         ok = (
             rho >= p.min_correlation
             and residual <= p.max_residual
@@ -404,12 +431,36 @@ class TemplateTracker:
             and self._sane(residual, A_searched, A_pre)
         )
         occluded = False
+        rise_residual = None
         hidden_centre = False  # matched where the target is, its centre behind something
-        if ok and residual > CENTRE_CHECK_RESIDUAL and trust is None and self._T_trust is None:
-            # matched, but its centre hidden? (a bloom's band is the bloom's business: the
-            # samples it invented count for nothing already)
-            hidden_centre = self._occluder_columns(roi, origin)[1]  # (the band, its centre)
+        if (
+            ok
+            and trust is None
+            and self._T_trust is None
+            and residual > min(CENTRE_CHECK_RESIDUAL, self._clean_bar(stamp_s))
+        ):
+            # matched, but not cleanly: is something upright across it (a pole creeping
+            # in pulls the whole fit its way), or across its centre? (a bloom's band is the
+            # bloom's business: the samples it invented count for nothing already). The fit
+            # about the band is taken when the band carried most of the residual: columns
+            # that only stand out a little are the target's own sharp detail misaligned
+            bad, hidden_centre, share = self._occluder_columns(roi, origin)
             ok = not hidden_centre
+            if ok and bad is not None and share <= MAX_OCCLUDED and p.aligner == "ic":
+                A_plain, b_plain = self.A, self.b
+                rise_residual = residual  # the next frame's whole-template fit rises from this
+                seen = self._around_occluder(roi, origin, trust)
+                if (
+                    seen is not None
+                    and seen[1] >= OCCLUDED_MIN_CORRELATION
+                    and seen[0] <= BAND_MAX_LEFT * residual
+                    and self._sane(seen[0], A_searched, A_pre)
+                ):
+                    residual, rho, hidden_centre = seen
+                    occluded = not hidden_centre
+                    ok = occluded
+                else:
+                    self.A, self.b = A_plain, b_plain
         elif not ok and rho_search >= OCCLUDER_MIN_CORRELATION and p.aligner == "ic":
             # from the search's peak, from each half's (an occluder over one half pulls
             # the whole template's peak off the target), then from the prediction
@@ -420,12 +471,13 @@ class TemplateTracker:
             for A_start, b_start in starts + [(A_pre, b_pre)]:
                 self.A, self.b = A_start.copy(), b_start.copy()
                 seen = self._around_occluder(roi, origin, trust)
-                if seen is not None:
-                    break
+                if seen is not None and not seen[2]:
+                    break  # a fit about the band that leaves the centre seen
+                seen = None
             if seen is None:
                 self.A, self.b = A_plain, b_plain
             else:
-                residual, rho = seen
+                residual, rho, _ = seen
                 rising = (residual - r_prev) / max(stamp_s - s_prev, 1e-3)
                 ok = (
                     rho >= OCCLUDED_MIN_CORRELATION
@@ -441,7 +493,7 @@ class TemplateTracker:
             self._misses = 0
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
-            self._last_residual = (residual, stamp_s)
+            self._last_residual = (residual if rise_residual is None else rise_residual, stamp_s)
             status = TRACKING
             az, el = self.lut.view.pixel_to_direction_fast(*self.b)
             if self.status == TRACKING:
@@ -457,7 +509,7 @@ class TemplateTracker:
                 if residual <= RESHAPE_MAX_RESIDUAL:
                     self._recut_clean(raw, origin, stamp_s)
             elif residual > RESHAPE_MAX_RESIDUAL or not self._maybe_recut(
-                raw, origin, stamp_s, image
+                raw, roi, origin, stamp_s, image
             ):
                 self._average_template(roi, origin)
                 self._since_drift += 1
@@ -473,7 +525,11 @@ class TemplateTracker:
         elif hidden_centre:
             # not claimed (what the operator chose is not seen), but the target is there:
             # the prediction follows it (a turn reversing behind a pole), and the coasting
-            # guess takes the motion seen last; the recovery's clock waits
+            # guess takes the motion seen last; the recovery's clock waits. Its place
+            # only: a fit with something across its centre is pulled out of shape
+            b_seen = self.b
+            self.A, self.b = A_pre, b_pre
+            self._move_to(b_seen)
             self._a_hist = hist0
             az, el = self.lut.view.pixel_to_direction_fast(*self.b)
             self.kf.update(float(az), float(el))
@@ -492,6 +548,8 @@ class TemplateTracker:
             elif stamp_s - max(self._last_good_s, self._last_seen_s) > p.recover_for_s:
                 status = WIDE_SEARCH
                 self._wide = None
+        if self.status == TRACKING and status != TRACKING:
+            self._loss_bar = self._clean_bar(stamp_s)  # how well the target matched, then
         self.status = status
         self.state = self._state(
             status,
@@ -640,21 +698,25 @@ class TemplateTracker:
             out.append((daz * k, d_el * k))
         return out
 
-    def _is_clean(self, residual: float, stamp_s: float) -> bool:
-        """Whether this fix is clean: its residual within CLEAN_RATIO x the median of
-        the last second's clean residuals + CLEAN_MARGIN (a clean one's residual is kept).
-        A baseline older than a second is forgotten, so that a lasting change of the
-        image (noise, a blurred turn) is clean again after a second."""
+    def _clean_bar(self, stamp_s: float) -> float:
+        """The residual a clean fix may have: CLEAN_RATIO x the median of the last
+        second's clean residuals + CLEAN_MARGIN (inf without any). A baseline older than
+        a second is forgotten, so that a lasting change of the image (noise, a blurred
+        turn) is clean again after a second; a re-acquired target may look otherwise."""
         if self.status != TRACKING:
-            self._residuals = []  # re-acquired: the target may look otherwise now
+            self._residuals = []
         recent = self._residuals
         while recent and stamp_s - recent[0][0] > 1.0:
             recent.pop(0)
-        if recent:
-            typical = statistics.median(r for _, r in recent)
-            if residual > CLEAN_RATIO * typical + CLEAN_MARGIN:
-                return False
-        recent.append((stamp_s, residual))
+        if not recent:
+            return math.inf
+        return CLEAN_RATIO * statistics.median(r for _, r in recent) + CLEAN_MARGIN
+
+    def _is_clean(self, residual: float, stamp_s: float) -> bool:
+        """Whether this fix is clean (within _clean_bar); a clean one's residual is kept."""
+        if residual > self._clean_bar(stamp_s):
+            return False
+        self._residuals.append((stamp_s, residual))
         return True
 
     def _note_size(self, stamp_s: float) -> None:
@@ -670,6 +732,16 @@ class TemplateTracker:
         """The log of the designated box's size in angles (rad; the geometric mean of its
         width and height): in angles, since a box in view pixels looks larger toward the
         view's edges, and a turn would pass for an approach."""
+        w, h = self._box_angles()
+        return math.log(max(w * h, 1e-12)) / 2
+
+    def _aspect_change(self) -> float:
+        """|log| of the designated box's aspect (in angles) against the first box's."""
+        w, h = self._box_angles()
+        return abs(math.log(max(w, 1e-9) / max(h, 1e-9)) - self._first_log_aspect)
+
+    def _box_angles(self) -> tuple[float, float]:
+        """The angles (rad) across and up the designated box, between its edges' middles."""
         view = self.lut.view
         cam = np.empty((4, 3))
         cam[:, :2] = _STATE_POINTS[5:] @ self.designated_corners()
@@ -679,7 +751,7 @@ class TemplateTracker:
         top, right, bottom, left = cam.tolist()  # angles are the same in any frame
         w = math.acos(max(-1.0, min(1.0, cosine(right, left))))
         h = math.acos(max(-1.0, min(1.0, cosine(top, bottom))))
-        return math.log(max(w * h, 1e-12)) / 2
+        return w, h
 
     def _growth_per_s(self) -> float:
         """d log(size) / dt over the last second's clean fixes (what an approach does to
@@ -784,24 +856,24 @@ class TemplateTracker:
                     out.append((A, start))  # not where a look-alike should be
         return out
 
-    def _around_occluder(self, roi, origin, trust_roi) -> tuple[float, float] | None:
+    def _around_occluder(self, roi, origin, trust_roi) -> tuple[float, float, bool] | None:
         """The alignment again without the template columns an upright occluder covers:
-        (residual, correlation) over the rest, or None when no such band stands out, it
-        is too wide, or it hides the designated centre."""
+        (residual, correlation) over the rest, and whether the band hides the designated
+        centre; None when no such band stands out or it is too wide."""
         residual = rho = math.inf
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
             bad, over_centre, share = self._occluder_columns(roi, origin)
             if k == 2 and bad is None:
-                break  # nothing stands across the final warp
-            if bad is None or over_centre or share > MAX_OCCLUDED:
+                return residual, rho, False  # nothing stands across the final warp
+            if bad is None or share > MAX_OCCLUDED:
                 return None
             if k == 2:
-                break  # the final warp's band leaves the centre seen
+                return residual, rho, over_centre
             keep = np.tile(~bad, self.n[1])
             residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
             if not math.isfinite(residual):
                 return None
-        return residual, rho
+        return None
 
     def _occluder_columns(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
         """(nx,) bool: the template columns an upright occluder covers at the warp now
@@ -878,6 +950,8 @@ class TemplateTracker:
         det = a * d - b * c
         if not det > 0 or not math.isfinite(det):
             return False
+        if self._aspect_change() > math.log(MAX_ASPECT):
+            return False  # a box collapsed (onto a pole's edge, say)
         step = min(
             float(np.linalg.norm(np.linalg.solve(A, self.A) - np.eye(2))) for A in (A_from, *more)
         )
@@ -891,9 +965,17 @@ class TemplateTracker:
         return box_size(self.designated_corners())
 
     def _maybe_recut(
-        self, roi: np.ndarray, origin: np.ndarray, stamp_s: float, image: np.ndarray
+        self,
+        raw: np.ndarray,
+        roi: np.ndarray,
+        origin: np.ndarray,
+        stamp_s: float,
+        image: np.ndarray,
     ) -> bool:
-        """Re-cut at the reference size, same centre, when size or shape drifted too far."""
+        """Re-cut at the reference size, same centre, when size or shape drifted too far:
+        from `raw` (view pixels from origin), unless something upright stands across the
+        patch in `roi` (raw low-passed at the warp's scale) or its shape is far from the
+        first box's (either would be cut into the template, and followed from then on)."""
         p = self.params
         sx, sy = self._axis_scales()
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
@@ -912,12 +994,14 @@ class TemplateTracker:
                 or abs(ax / ay - 1.0) > p.max_aspect_change
             ):
                 event = "shape"
-        if event is None:
+        if event is None or self._aspect_change() > math.log(RECUT_MAX_ASPECT):
+            return False
+        if self._occluder_columns(roi, origin)[0] is not None:
             return False
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
         try:
-            self._cut_template(lowpass(roi, self.ref_scale), origin)
+            self._cut_template(lowpass(raw, self.ref_scale), origin)
         except TrackingError:
             self.A = A_old  # keep the old template rather than a blank one
             self.cut_size = (sx, sy)
@@ -1026,7 +1110,9 @@ class TemplateTracker:
     def _search_samples(self, scale: float, radius_px: float | None = None) -> int:
         """A search radius set in view pixels, in template samples."""
         r = self.params.search_radius_px if radius_px is None else radius_px
-        return max(2, math.ceil(r / max(scale, 1e-6)))
+        # at most MAX_SEARCH_SAMPLES: a warp shrunk far below a view pixel a sample would
+        # make the search's window, and its time, grow without bound
+        return max(2, min(MAX_SEARCH_SAMPLES, math.ceil(r / max(scale, 1e-6))))
 
     def _window_box(self) -> tuple[float, float, float, float]:
         return self._window_extent(self._search_samples(self._scale()))
@@ -1114,10 +1200,18 @@ class TemplateTracker:
 
     # ---------------------------------------------------------- view transfer
     def _maybe_transfer(self) -> None:
+        """Move the track to the bank view nearest the target when its window nears the
+        view's edge, or when the template reaches far off the view's axis: a pinhole view
+        magnifies toward its edges (by 1/cos^2 across), so a large template there is bent
+        beyond what an affine warp follows."""
         view = self.lut.view
         m = self.params.edge_margin_px
         x0, y0, x1, y1 = self._window_box()
-        if x0 >= m and y0 >= m and x1 <= view.width - 1 - m and y1 <= view.height - 1 - m:
+        near_edge = not (
+            x0 >= m and y0 >= m and x1 <= view.width - 1 - m and y1 <= view.height - 1 - m
+        )
+        off_axis = _off_axis_rad(self._window_extent(0.0), view)
+        if not near_edge and off_axis <= math.radians(MAX_OFF_AXIS_DEG):
             return
         ray = view.pixel_to_ray(self.b)
         if self.bank is not None:
@@ -1127,15 +1221,28 @@ class TemplateTracker:
             new = ViewLUT.build(
                 self.camera, VirtualView(float(az), float(el), view.width, view.height, view.f)
             )
-        if new.view == view or clearance(self._window_box(), view) >= clearance(
-            self._window_box_in(new.view), new.view
-        ):
-            return  # only move when the new view holds the window better (no ping-pong)
+        if new.view == view:
+            return
+        # only move when the new view holds the window better (no ping-pong)
+        if near_edge:
+            if clearance(self._window_box(), view) >= clearance(
+                self._window_box_in(new.view), new.view
+            ):
+                return
+        else:
+            nearer = _off_axis_rad(self._window_box_in(new.view, 0.0), new.view)
+            if nearer > off_axis - math.radians(OFF_AXIS_MARGIN_DEG):
+                return
         self.transfer_to(new)
 
-    def _window_box_in(self, view: VirtualView) -> tuple[float, float, float, float]:
+    def _window_box_in(
+        self, view: VirtualView, pad: float | None = None
+    ) -> tuple[float, float, float, float]:
+        """The bounds of the window (pad samples about the template; the search's reach
+        by default) seen in another view."""
         H = view_transfer_homography(self.lut.view, view)
-        c = apply_homography(H, self._window_corners(self._search_samples(self._scale())))
+        pad = self._search_samples(self._scale()) if pad is None else pad
+        c = apply_homography(H, self._window_corners(pad))
         return (
             float(c[:, 0].min()),
             float(c[:, 1].min()),
@@ -1291,6 +1398,14 @@ class TemplateTracker:
             dt,
             tuple(phases),
         )
+
+
+def _off_axis_rad(box, view: VirtualView) -> float:
+    """The largest angle (rad) between the view's axis and a corner of box (x0, y0, x1, y1)."""
+    x0, y0, x1, y1 = box
+    cx, cy = (view.width - 1) / 2.0, (view.height - 1) / 2.0
+    r = math.hypot(max(abs(x0 - cx), abs(x1 - cx)), max(abs(y0 - cy), abs(y1 - cy)))
+    return math.atan2(r, view.f)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
