@@ -522,10 +522,19 @@ def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     T = t.T.copy()
     x, y, w, h = box
     expected = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+    around = t._around_occluder
+    fits = []  # the fits about a band that were made
+
+    def counted(*args):
+        fits.append(around(*args))
+        return fits[-1]
+
+    t._around_occluder = counted
     for i in range(1, 10):
         st = t.update(_pole(img, 116, 12 + 2 * i), i / 15)  # its right edge reaches x = 146
         assert st.status == TRACKING
         assert np.abs(st.corners_view_px - expected).max() < (0.33 if i > 2 else 1.0), i
+    assert sum(f is not None for f in fits) >= 5  # the band was found and fitted about
     assert np.array_equal(t.T, T)
 
 
@@ -539,7 +548,9 @@ def test_a_followed_target_keeps_its_shape_behind_the_pole():
     c = np.array([150.0, 100.0])
     for i in range(1, 6):
         shift = np.array([2.0 * i, 0.0])
-        t.update(_pole(warp_about(img, np.eye(2), c, shift), int(c[0] + shift[0]) - 8, 16), i / 15)
+        seen = _pole(warp_about(img, np.eye(2), c, shift), int(c[0] + shift[0]) - 8, 16)
+        assert t.update(seen, i / 15).status == RECOVERING
+    assert np.max(np.abs(t.b - (c + shift))) < 1.0  # followed
     assert np.abs(t.A - A).max() < 0.01 * A[0, 0]  # the fits about it moved it by 2 %
 
 
@@ -560,9 +571,10 @@ def test_the_drift_correction_leaves_out_a_pole_across_the_box():
     expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
     assert np.abs(t.designated_corners() - expected).max() > 1.0
     poled = _pole(warp_about(img, np.eye(2) * 1.6, c, np.zeros(2)), 158, 8)
+    before = t.drift_corrections
     for _ in range(3):
         t._correct_drift(poled)
-    assert t.drift_corrections >= 1
+    assert t.drift_corrections > before
     assert np.abs(t.designated_corners() - expected).max() < 0.5
 
 
@@ -607,13 +619,16 @@ def test_a_box_squashed_far_from_the_first_ones_shape_is_a_loss():
     c = np.array([150.0, 100.0])
     statuses, aspects = [], []
     for i in range(1, 16):
+        recuts = t.recuts
         st = t.update(warp_about(img, np.diag([0.9**i, 1.0]), c, np.zeros(2)), i / 15)
         statuses.append(st.status)
         if st.status == TRACKING:
             w, h = box_wh(st.corners_view_px)
             aspects.append(h / w)
+            if h / w > 1.55:
+                assert t.recuts == recuts, i  # not cut again so far from the first shape
     assert statuses[0] == TRACKING and statuses[-1] != TRACKING
-    assert max(aspects) < MAX_ASPECT * 1.05
+    assert 1.5 < max(aspects) < MAX_ASPECT * 1.05
 
 
 def box_wh(corners: np.ndarray) -> tuple[float, float]:

@@ -72,48 +72,62 @@ class FirstTemplate:
         already low-passed at the template's sampling); None when the template does not
         match (residual over max_residual) or the patch is flat. Where something upright
         stands across the box (an occluder's band), the alignment runs again without its
-        columns, which would pull the correction with them; that fit is kept only when
-        the rest then matches better than the whole box did."""
+        columns (normalised over the rest), which would pull the correction with them;
+        that fit is kept only when the rest then matches better than the whole box did
+        (the band carried the error; the kept samples' own fit would always do better on
+        them than the whole box's fit)."""
         P_whole = self._refine(roi, origin, aff, P, n, iterations, None)
         e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n)
         if e is None:
             return None
-        residual, P_out = mean_square(e), P_whole
         found = occluder_band(e)
-        if found is not None:
-            band = found[1]
-            if band.mean() > MAX_OCCLUDED:
-                return None
-            keep = np.tile(~band, n[1])
-            P_rest = self._refine(roi, origin, aff, P, n, iterations, keep)
-            e = None if P_rest is None else self._error(roi, origin, aff, P_rest, n)
-            if e is None or mean_square(e.reshape(-1)[keep]) >= residual:
-                return None
-            residual, P_out = mean_square(e.reshape(-1)[keep]), P_rest
-        return None if residual > max_residual else P_out
+        if found is None:
+            return None if mean_square(e) > max_residual else P_whole
+        core, band = found
+        if core.mean() > MAX_OCCLUDED:
+            return None
+        keep = np.tile(~band, n[1])
+        P_rest = self._refine(roi, origin, aff, P, n, iterations, keep)
+        e_rest = None if P_rest is None else self._error(roi, origin, aff, P_rest, n, keep)
+        if e_rest is None:
+            return None
+        residual = mean_square(e_rest)
+        if residual >= mean_square(e) or residual > max_residual:
+            return None
+        return P_rest
 
-    def _error(self, roi, origin, aff, P, n) -> np.ndarray | None:
+    def _error(self, roi, origin, aff, P, n, keep=None) -> np.ndarray | None:
+        """The normalised error at P: over every sample (ny, nx), or over those in keep
+        (flat), both sides normalised over them."""
         nx, ny = n
-        M = self.to_view(aff, P)
-        return normalised_error(sample_homography(roi, origin, M, nx, ny), self.T)
+        warped = sample_homography(roi, origin, self.to_view(aff, P), nx, ny)
+        if keep is None:
+            return normalised_error(warped, self.T)
+        w = warped.reshape(-1)[keep].astype(np.float64)
+        T = self.T.reshape(-1)[keep].astype(np.float64)
+        if w.std() < 1e-6 or T.std() < 1e-6:
+            return None
+        return (w - w.mean()) / w.std() - (T - T.mean()) / T.std()
 
     def _refine(self, roi, origin, aff, P, n, iterations, keep) -> np.ndarray | None:
-        """Inverse-compositional Gauss-Newton on P over the samples in keep (all: None)."""
+        """Inverse-compositional Gauss-Newton on P over the samples in keep (all: None;
+        affine only then: the projective terms would bend the box freely where the
+        left-out columns no longer hold it)."""
         sd_T, H_inv = self.sd_T, self.H_inv
         if keep is not None:
-            # affine only: the projective terms would bend the box freely where the
-            # left-out columns no longer hold it
-            sd_T = sd_T[:6, keep]
+            # the kept samples' template is normalised over them: its gradients are the
+            # whole template's over their spread, which scales the step by it
+            spread = float(self.T.reshape(-1)[keep].std())
+            sd6 = sd_T[:6, keep]
             H_inv = np.zeros((8, 8))
-            H_inv[:6, :6] = np.linalg.pinv(sd_T @ sd_T.T)
-            sd_T = np.vstack([sd_T, np.zeros((2, sd_T.shape[1]))])
+            H_inv[:6, :6] = np.linalg.pinv(sd6 @ sd6.T) * spread
+            sd_T = np.vstack([sd6, np.zeros((2, sd6.shape[1]))])
         P = P.copy()
         for _ in range(iterations):
-            e = self._error(roi, origin, aff, P, n)
+            e = self._error(roi, origin, aff, P, n, keep)
             if e is None:
                 return None
-            e = e.reshape(-1)
-            dp = H_inv @ (sd_T @ (e if keep is None else e[keep]))
+            dp = H_inv @ (sd_T @ e.reshape(-1))
             step = np.array(
                 [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1]]
             )

@@ -6,8 +6,9 @@ most `template_px` samples a side; the warp W maps template coordinates (centred
 samples) to view pixels: W(x) = A x + b. Each cycle:
 1. a constant-velocity Kalman filter on the direction (and the vehicle's yaw rate, when
    given) predicts where the template is; the warp is moved there;
-2. when the window nears the view's edge the track moves to the bank view nearest the
-   target through the homography between the two views (view transfer);
+2. when the window nears the view's edge, or the template reaches MAX_OFF_AXIS_DEG off
+   the view's axis, the track moves to the bank view nearest the target through the
+   homography between the two views (view transfer);
 3. only the view window around the prediction is remapped from the disc, after
    blooming suppression of the disc rows that window reads;
 4. correlation search of +-16 px (+-32 px while recovering) bootstraps the translation;
@@ -19,8 +20,10 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 6. loss detection: the result is rejected when the variance-normalised residual is
    above 1, rises faster than a set rate, the correlation is under rho_min, or the
    alignment reshaped the warp more than a frame can; a rejected match gets a second
-   look without the columns an upright occluder covers (occluder.py), and a match is
-   never claimed while an occluder covers the designated centre;
+   look without the columns an upright occluder covers (occluder.py), and so does a
+   passing one that is not clean (BAND_MAX_LEFT); a match is never claimed while an
+   occluder covers the designated centre, nor a box whose shape is far from the first
+   box's (MAX_ASPECT), nor a re-lock that fits worse than the target did;
 7. a rejected frame keeps the prediction; after `recover_for_s` without success the
    tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
@@ -83,6 +86,7 @@ from tracking.views import (
 )
 
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
+CUT, NO_CUT, REFUSED = "cut", "no cut", "refused"  # what a re-cut did
 DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
 LOOKALIKE_EVERY = 25  # tracked frames between scans for look-alikes about the target
 LOOKALIKE_DEG = 3.0  # a re-lock this near where a look-alike should be is the look-alike
@@ -129,7 +133,9 @@ OFF_AXIS_MARGIN_DEG = 5.0  # ... when that view holds it this much nearer its ax
 RECUT_MAX_ASPECT = 1.5
 MAX_ASPECT = 2.5
 MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
-REACQUIRE_MAX_RESIDUAL = 0.3  # a re-lock's alignment fits at least this well (or as before)
+# while recovering, the aligned fit's correlation counts (beside the search's) only for a
+# fit this good, or as good as the clean fits were before the loss
+REACQUIRE_MAX_RESIDUAL = 0.3
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
 
@@ -261,7 +267,8 @@ class TemplateTracker:
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
         w, h = self._box_angles()
         self._first_log_aspect = math.log(w / h)
-        self._loss_bar = math.inf  # the clean bar when the target was last lost
+        self._last_bar = math.inf  # the last clean bar there was (none yet: any)
+        self._loss_bar = math.inf  # ... when the target was last lost
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -508,14 +515,19 @@ class TemplateTracker:
             elif self._T_trust is not None:
                 if residual <= RESHAPE_MAX_RESIDUAL:
                     self._recut_clean(raw, origin, stamp_s)
-            elif residual > RESHAPE_MAX_RESIDUAL or not self._maybe_recut(
-                raw, roi, origin, stamp_s, image
-            ):
-                self._average_template(roi, origin)
-                self._since_drift += 1
-                if self._since_drift >= DRIFT_EVERY:
-                    self._since_drift = 0
-                    self._correct_drift(image)
+            else:
+                cut = (
+                    NO_CUT
+                    if residual > RESHAPE_MAX_RESIDUAL
+                    else self._maybe_recut(raw, roi, origin, stamp_s, image)
+                )
+                if cut == NO_CUT:
+                    self._average_template(roi, origin)
+                if cut != CUT:  # (refused: nothing of this patch goes into the template)
+                    self._since_drift += 1
+                    if self._since_drift >= DRIFT_EVERY:
+                        self._since_drift = 0
+                        self._correct_drift(image)
             if clean:
                 self._note_size(stamp_s)
             self._since_scan += 1
@@ -530,7 +542,7 @@ class TemplateTracker:
             b_seen = self.b
             self.A, self.b = A_pre, b_pre
             self._move_to(b_seen)
-            self._a_hist = hist0
+            self._a_hist = hist0 if self.lut is lut0 else []  # (warps in lut0's pixels)
             az, el = self.lut.view.pixel_to_direction_fast(*self.b)
             self.kf.update(float(az), float(el))
             self._coast = (*self.kf.rates_rad_s, stamp_s)
@@ -549,7 +561,10 @@ class TemplateTracker:
                 status = WIDE_SEARCH
                 self._wide = None
         if self.status == TRACKING and status != TRACKING:
-            self._loss_bar = self._clean_bar(stamp_s)  # how well the target matched, then
+            # how well the target matched then: the last bar there was, when the last
+            # second had no clean fix (a pole creeping in leaves none)
+            bar = self._clean_bar(stamp_s)
+            self._loss_bar = bar if math.isfinite(bar) else self._last_bar
         self.status = status
         self.state = self._state(
             status,
@@ -714,7 +729,10 @@ class TemplateTracker:
 
     def _is_clean(self, residual: float, stamp_s: float) -> bool:
         """Whether this fix is clean (within _clean_bar); a clean one's residual is kept."""
-        if residual > self._clean_bar(stamp_s):
+        bar = self._clean_bar(stamp_s)
+        if math.isfinite(bar):
+            self._last_bar = bar
+        if residual > bar:
             return False
         self._residuals.append((stamp_s, residual))
         return True
@@ -971,11 +989,12 @@ class TemplateTracker:
         origin: np.ndarray,
         stamp_s: float,
         image: np.ndarray,
-    ) -> bool:
+    ) -> str:
         """Re-cut at the reference size, same centre, when size or shape drifted too far:
         from `raw` (view pixels from origin), unless something upright stands across the
         patch in `roi` (raw low-passed at the warp's scale) or its shape is far from the
-        first box's (either would be cut into the template, and followed from then on)."""
+        first box's (either would be cut into the template, and followed from then on).
+        CUT, NO_CUT (none due, or the cut had too little texture) or REFUSED."""
         p = self.params
         sx, sy = self._axis_scales()
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
@@ -994,10 +1013,12 @@ class TemplateTracker:
                 or abs(ax / ay - 1.0) > p.max_aspect_change
             ):
                 event = "shape"
-        if event is None or self._aspect_change() > math.log(RECUT_MAX_ASPECT):
-            return False
+        if event is None:
+            return NO_CUT
+        if self._aspect_change() > math.log(RECUT_MAX_ASPECT):
+            return REFUSED
         if self._occluder_columns(roi, origin)[0] is not None:
-            return False
+            return REFUSED
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
         try:
@@ -1005,7 +1026,7 @@ class TemplateTracker:
         except TrackingError:
             self.A = A_old  # keep the old template rather than a blank one
             self.cut_size = (sx, sy)
-            return False
+            return NO_CUT
         # carry the designated box with the recent trend of the warp, not this frame's
         # estimate alone: a re-cut fires when the estimate first crosses the threshold,
         # which favours frames whose noise points up, and the bias would add up cut by cut
@@ -1014,7 +1035,7 @@ class TemplateTracker:
         self.recuts += 1
         self._correct_drift(image)
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
-        return True
+        return CUT
 
     def _correct_drift(self, image: np.ndarray) -> None:
         """Align the first template over the whole designated box, from where the re-cuts
@@ -1300,6 +1321,7 @@ class TemplateTracker:
             residual = self._refine(lowpass(raw, s), origin)
             if residual <= p.max_residual and self._sane(residual, np.eye(2) * s):
                 self._a_hist = []
+                self._misses = 0
                 self._residuals = []  # the target may look otherwise now
                 self._sizes = []  # ... and its size is this fix's, not one from before
                 self._clean = (stamp_s, self._log_size())
