@@ -440,11 +440,12 @@ class TemplateTracker:
         occluded = False
         rise_residual = None
         hidden_centre = False  # matched where the target is, its centre behind something
+        bar = self._clean_bar(stamp_s)  # once a frame: a clean fix's residual at most
         if (
             ok
             and trust is None
             and self._T_trust is None
-            and residual > min(CENTRE_CHECK_RESIDUAL, self._clean_bar(stamp_s))
+            and residual > min(CENTRE_CHECK_RESIDUAL, bar)
         ):
             # matched, but not cleanly: is something upright across it (a pole creeping
             # in pulls the whole fit its way), or across its centre? (a bloom's band is the
@@ -496,7 +497,7 @@ class TemplateTracker:
         if ok:
             # a fit about an occluder's band or a bloom's mask is over fewer samples:
             # its residual is no baseline for whole-template fits
-            clean = trust is None and not occluded and self._is_clean(residual, stamp_s)
+            clean = trust is None and not occluded and self._is_clean(residual, stamp_s, bar)
             self._misses = 0
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
@@ -563,7 +564,6 @@ class TemplateTracker:
         if self.status == TRACKING and status != TRACKING:
             # how well the target matched then: the last bar there was, when the last
             # second had no clean fix (a pole creeping in leaves none)
-            bar = self._clean_bar(stamp_s)
             self._loss_bar = bar if math.isfinite(bar) else self._last_bar
         self.status = status
         self.state = self._state(
@@ -727,9 +727,9 @@ class TemplateTracker:
             return math.inf
         return CLEAN_RATIO * statistics.median(r for _, r in recent) + CLEAN_MARGIN
 
-    def _is_clean(self, residual: float, stamp_s: float) -> bool:
-        """Whether this fix is clean (within _clean_bar); a clean one's residual is kept."""
-        bar = self._clean_bar(stamp_s)
+    def _is_clean(self, residual: float, stamp_s: float, bar: float) -> bool:
+        """Whether this fix is clean (within bar, this frame's _clean_bar); a clean one's
+        residual is kept."""
         if math.isfinite(bar):
             self._last_bar = bar
         if residual > bar:
