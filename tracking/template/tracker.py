@@ -452,12 +452,13 @@ class TemplateTracker:
             # bloom's business: the samples it invented count for nothing already). The fit
             # about the band is taken when the band carried most of the residual: columns
             # that only stand out a little are the target's own sharp detail misaligned
-            bad, hidden_centre, share = self._occluder_columns(roi, origin)
+            band_now = self._occluder_columns(roi, origin)
+            bad, hidden_centre, share = band_now
             ok = not hidden_centre
             if ok and bad is not None and share <= MAX_OCCLUDED and p.aligner == "ic":
                 A_plain, b_plain = self.A, self.b
                 rise_residual = residual  # the next frame's whole-template fit rises from this
-                seen = self._around_occluder(roi, origin, trust)
+                seen = self._around_occluder(roi, origin, trust, band_now)
                 if (
                     seen is not None
                     and seen[1] >= OCCLUDED_MIN_CORRELATION
@@ -874,13 +875,17 @@ class TemplateTracker:
                     out.append((A, start))  # not where a look-alike should be
         return out
 
-    def _around_occluder(self, roi, origin, trust_roi) -> tuple[float, float, bool] | None:
+    def _around_occluder(
+        self, roi, origin, trust_roi, band_now=None
+    ) -> tuple[float, float, bool] | None:
         """The alignment again without the template columns an upright occluder covers:
         (residual, correlation) over the rest, and whether the band hides the designated
-        centre; None when no such band stands out or it is too wide."""
+        centre; None when no such band stands out or it is too wide. band_now: what
+        _occluder_columns gives at the warp now, when the caller has it already."""
         residual = rho = math.inf
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
-            bad, over_centre, share = self._occluder_columns(roi, origin)
+            found = band_now if k == 0 and band_now is not None else None
+            bad, over_centre, share = found or self._occluder_columns(roi, origin)
             if k == 2 and bad is None:
                 return residual, rho, False  # nothing stands across the final warp
             if bad is None or share > MAX_OCCLUDED:
