@@ -20,20 +20,21 @@ def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     patch minus the template, both variance-normalised) that an occluder covers, and the
     same with its half-covered edges; None when no column stands out."""
     col = (e * e).mean(axis=0)
-    bar = max(OCCLUDER_RATIO * float(np.median(col)), OCCLUDER_MIN)
+    ordered = np.sort(col)  # the median without np.median's overhead (a few columns)
+    m = len(col) // 2
+    median = ordered[m] if len(col) % 2 else (ordered[m - 1] + ordered[m]) / 2
+    bar = max(OCCLUDER_RATIO * float(median), OCCLUDER_MIN)
     core = col > bar
     if not core.any():
         return None
-    weak = col > 0.5 * bar
-    while True:
-        grown = core.copy()
-        grown[1:] |= core[:-1]
-        grown[:-1] |= core[1:]
-        grown &= weak
-        grown |= core
-        if (grown == core).all():
-            break
-        core = grown
+    # the band runs on over neighbours at half the bar: each run of such columns that
+    # holds a column over the bar
+    weak = np.concatenate([[False], col > 0.5 * bar, [False]])
+    edges = np.flatnonzero(weak[1:] != weak[:-1])  # run starts and ends, alternating
+    held = np.concatenate([[0], np.cumsum(core)])
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if held[b] > held[a]:
+            core[a:b] = True
     band = core.copy()
     band[1:] |= core[:-1]
     band[:-1] |= core[1:]

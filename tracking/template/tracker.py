@@ -823,8 +823,9 @@ class TemplateTracker:
                 n = wt.sum()
                 if n < MIN_TRUSTED * wt.size:
                     return math.inf, 0.0
+                sd_wt = sd * wt[:, None]
                 try:  # a narrow trusted strip may not constrain every parameter
-                    H_inv = np.linalg.inv(sd.T @ (sd * wt[:, None]))
+                    H_inv = np.linalg.inv(sd.T @ sd_wt)
                 except np.linalg.LinAlgError:
                     return math.inf, 0.0
                 moved = 0.0
@@ -834,7 +835,7 @@ class TemplateTracker:
             if std < 1e-6:
                 return math.inf, 0.0
             e = (w - mean) / std - T
-            dp = H_inv @ (sd.T @ (e * wt))  # as the unweighted step: H^-1 SD^T e
+            dp = H_inv @ (sd_wt.T @ e)  # as the unweighted step: H^-1 SD^T e
             self.A, self.b = compose_inverse(self.A, self.b, dp)
             moved += math.hypot(dp[4], dp[5])
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
@@ -842,9 +843,10 @@ class TemplateTracker:
         wt = self._weights(trust_roi, origin, keep)
         w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)[wt]
         T = self.T.reshape(-1).astype(np.float64)[wt]
-        if len(w) < MIN_TRUSTED * wt.size or w.std() < 1e-6:
+        w_sd = w.std() if len(w) >= MIN_TRUSTED * wt.size else 0.0
+        if w_sd < 1e-6:
             return math.inf, 0.0
-        e = (w - w.mean()) / w.std()
+        e = (w - w.mean()) / w_sd
         Tn = (T - T.mean()) / max(T.std(), 1e-6)
         return float(np.mean((e - Tn) ** 2)), float(np.mean(e * Tn))
 
@@ -908,8 +910,9 @@ class TemplateTracker:
         if found is None:
             return None, False, 0.0
         core, bad = found  # the band without and with its half-covered edges
-        centre = self.designated_corners().mean(axis=0)
-        j = int(round(float((np.linalg.inv(self.A) @ (centre - self.b))[0]) + (nx - 1) / 2))
+        # the designated centre's column: the box in template samples is D @ box_first
+        centre = self.D @ self._box_first.mean(axis=0)
+        j = int(round(float(centre[0]) + (nx - 1) / 2))
         # hidden when the band or its edges reach the centre: a column's margin, since
         # the centre point goes behind the occluder before the band's core reaches it
         return bad, not 0 <= j < nx or bool(bad[j]), float(core.mean())
