@@ -1374,8 +1374,12 @@ class TemplateTracker:
         """(rho, sector, ray) of the peak to try, or (best rho, None, None): none where a
         look-alike should be; one near the prediction before a better one farther off."""
         p = self.params
-        good = [(rho, sec, _unit(sec.centre_ray(loc, self.n))) for rho, sec, loc in peaks]
-        good = [g for g in good if g[0] >= p.min_correlation and not self._is_lookalike(g[2])]
+        good = [
+            (rho, sec, _unit(sec.centre_ray(loc, self.n)))
+            for rho, sec, loc in peaks
+            if rho >= p.min_correlation  # (the rays of those only: a ray costs as a peak)
+        ]
+        good = [g for g in good if not self._is_lookalike(g[2])]
         best_rho = max((pk[0] for pk in peaks), default=-1.0)
         if not good:
             return best_rho, None, None
