@@ -578,6 +578,34 @@ def test_the_drift_correction_leaves_out_a_pole_across_the_box():
     assert np.abs(t.designated_corners() - expected).max() < 0.5
 
 
+def test_the_drift_correction_holds_a_box_reaching_out_of_the_view():
+    """As the drift correction test, with the grown target moved up until an eighth of
+    its box is beyond the view's top edge (a target that fills the view, close by): the
+    first template is aligned on the part the view holds, and every corner, those out of
+    the view too, comes back within half a pixel (such a box used to refuse the
+    correction, and the drift stayed)."""
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False))
+    box = (135.0, 85.0, 30.0, 30.0)
+    t.start(img, lut, box)
+    c = np.array([150.0, 100.0])
+    for k, s in enumerate([1.15, 1.3, 1.45, 1.6]):
+        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
+    assert st.status == TRACKING and t.recuts >= 1
+    t.D = t.D @ np.diag([1.08, 0.95])
+    up = np.array([0.0, -82.0])  # the grown box's top (24 px above its centre) at -6
+    t.b = t.b + up
+    x, y, w, h = box
+    expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c + up
+    assert expected[:, 1].min() < 0 and np.abs(t.designated_corners() - expected).max() > 1.0
+    moved = warp_about(img, np.eye(2) * 1.6, c, up)
+    before = t.drift_corrections
+    for _ in range(3):
+        t._correct_drift(moved)
+    assert t.drift_corrections > before
+    assert np.abs(t.designated_corners() - expected).max() < 0.5
+
+
 def test_a_template_far_off_its_views_axis_moves_to_a_nearer_view(tmp_path):
     """A point turn carries a large poster across the views: each time its template
     reaches MAX_OFF_AXIS_DEG off its view's axis it moves to a nearer bank view, long

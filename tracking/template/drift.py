@@ -67,26 +67,35 @@ class FirstTemplate:
         n: tuple[int, int],
         iterations: int,
         max_residual: float,
+        seen: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """P refined so that the first template matches roi (view pixels from `origin`,
         already low-passed at the template's sampling); None when the template does not
-        match (residual over max_residual) or the patch is flat. Where something upright
-        stands across the box (an occluder's band), the alignment runs again without its
-        columns (normalised over the rest), which would pull the correction with them;
-        that fit is kept only when the rest then matches better than the whole box did
-        (the band carried the error; the kept samples' own fit would always do better on
-        them than the whole box's fit)."""
-        P_whole = self._refine(roi, origin, aff, P, n, iterations, None)
-        e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n)
+        match (residual over max_residual) or the patch is flat. seen (n,) bool: the
+        samples in the view, when part of the box is out of it (the rest is then aligned,
+        normalised over itself). Where something upright stands across the box (an
+        occluder's band), the alignment runs again without its columns (normalised over
+        the rest), which would pull the correction with them; that fit is kept only when
+        the rest then matches better than the whole box did (the band carried the error;
+        the kept samples' own fit would always do better on them than the whole box's
+        fit)."""
+        nx, ny = n
+        P_whole = self._refine(roi, origin, aff, P, n, iterations, seen, projective=True)
+        e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n, seen)
         if e is None:
             return None
-        found = occluder_band(e)
+        if seen is None:
+            found = occluder_band(e)
+        else:  # the error over the seen samples, in place, for the band's columns
+            img = np.zeros(nx * ny)
+            img[seen] = e
+            found = occluder_band(img.reshape(ny, nx), seen.reshape(ny, nx))
         if found is None:
             return None if mean_square(e) > max_residual else P_whole
         core, band = found
         if core.mean() > MAX_OCCLUDED:
             return None
-        keep = np.tile(~band, n[1])
+        keep = np.tile(~band, ny) if seen is None else np.tile(~band, ny) & seen
         P_rest = self._refine(roi, origin, aff, P, n, iterations, keep)
         e_rest = None if P_rest is None else self._error(roi, origin, aff, P_rest, n, keep)
         if e_rest is None:
@@ -109,19 +118,23 @@ class FirstTemplate:
             return None
         return (w - w.mean()) / w.std() - (T - T.mean()) / T.std()
 
-    def _refine(self, roi, origin, aff, P, n, iterations, keep) -> np.ndarray | None:
-        """Inverse-compositional Gauss-Newton on P over the samples in keep (all: None;
-        affine only then: the projective terms would bend the box freely where the
-        left-out columns no longer hold it)."""
+    def _refine(
+        self, roi, origin, aff, P, n, iterations, keep, projective=False
+    ) -> np.ndarray | None:
+        """Inverse-compositional Gauss-Newton on P over the samples in keep (all: None).
+        Over some, affine only unless `projective`: the projective terms would bend the
+        box freely where left-out columns inside it no longer hold it (a margin beyond
+        the view's edge leaves the rest of the box whole, and holds them)."""
         sd_T, H_inv = self.sd_T, self.H_inv
         if keep is not None:
             # the kept samples' template is normalised over them: its gradients are the
             # whole template's over their spread, which scales the step by it
             spread = float(self.T.reshape(-1)[keep].std())
-            sd6 = sd_T[:6, keep]
+            k = 8 if projective else 6
+            sd_k = sd_T[:k, keep]
             H_inv = np.zeros((8, 8))
-            H_inv[:6, :6] = np.linalg.pinv(sd6 @ sd6.T) * spread
-            sd_T = np.vstack([sd6, np.zeros((2, sd6.shape[1]))])
+            H_inv[:k, :k] = np.linalg.pinv(sd_k @ sd_k.T) * spread
+            sd_T = np.vstack([sd_k, np.zeros((8 - k, sd_k.shape[1]))])
         P = P.copy()
         for _ in range(iterations):
             e = self._error(roi, origin, aff, P, n, keep)

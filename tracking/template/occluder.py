@@ -15,11 +15,17 @@ OCCLUDER_MIN = 0.6
 MAX_OCCLUDED = 0.5
 
 
-def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def occluder_band(
+    e: np.ndarray, seen: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(core, band), each (nx,) bool: the columns of an error image e (ny, nx; the warped
     patch minus the template, both variance-normalised) that an occluder covers, and the
-    same with its half-covered edges; None when no column stands out."""
-    col = (e * e).mean(axis=0)
+    same with its half-covered edges; None when no column stands out. seen (ny, nx) bool:
+    the samples that count (the others, out of the view, are no evidence), all if None."""
+    if seen is None:
+        col = (e * e).mean(axis=0)
+    else:
+        col = (e * e * seen).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
     ordered = np.sort(col)  # the median without np.median's overhead (a few columns)
     m = len(col) // 2
     median = ordered[m] if len(col) % 2 else (ordered[m - 1] + ordered[m]) / 2

@@ -88,6 +88,7 @@ from tracking.views import (
 TRACKING, RECOVERING, WIDE_SEARCH, LOST = "tracking", "recovering", "wide search", "lost"
 CUT, NO_CUT, REFUSED = "cut", "no cut", "refused"  # what a re-cut did
 DRIFT_EVERY = 5  # tracked frames between drift corrections (besides each re-cut)
+DRIFT_MIN_SEEN = 0.6  # of the first template's samples in the view, for a correction
 LOOKALIKE_EVERY = 25  # tracked frames between scans for look-alikes about the target
 LOOKALIKE_DEG = 3.0  # a re-lock this near where a look-alike should be is the look-alike
 LOOKALIKE_MEMORY_S = 6.0  # one unseen by a scan (hidden, say) is remembered this long
@@ -1053,7 +1054,8 @@ class TemplateTracker:
         at the corners of a box that has grown far beyond the template. The correction
         is a homography of the first template's coordinates (P), so that a box seen
         obliquely, no longer a parallelogram, is followed too. Only on a grown box (the
-        image then holds the first template's detail) wholly in the view."""
+        image then holds the first template's detail), over the part of it in the view
+        when that is most of it."""
         p = self.params
         AD = self.A @ self.D
         scale = math.sqrt(abs(np.linalg.det(AD)))
@@ -1064,12 +1066,26 @@ class TemplateTracker:
         aff[:2, :2], aff[:2, 2] = AD, self.b
         hx, hy = self.half
         pad = 1 + 4 / max(hx, hy)  # about 4 samples
-        c = apply_homography(first.to_view(aff, self.P), centred_corners(hx * pad, hy * pad))
+        H = first.to_view(aff, self.P)
+        c = apply_homography(H, centred_corners(hx * pad, hy * pad))
         view = self.lut.view
         x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
         x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
+        seen = None
         if x0 < 0 or y0 < 0 or x1 > view.width or y1 > view.height:
-            return
+            # a box reaching out of the view (a target that fills it, close by): aligned
+            # over the samples the view holds, when they are most of the box
+            xs, ys = self._grid()
+            at = apply_homography(H, np.column_stack([xs.reshape(-1), ys.reshape(-1)]))
+            seen = (
+                (at[:, 0] >= 0)
+                & (at[:, 1] >= 0)
+                & (at[:, 0] <= view.width - 1)
+                & (at[:, 1] <= view.height - 1)
+            )
+            if seen.mean() < DRIFT_MIN_SEEN:
+                return
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, view.width), min(y1, view.height)
         rect = (x0, y0, x1, y1)
         raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
         P = first.align(
@@ -1080,6 +1096,7 @@ class TemplateTracker:
             self.n,
             p.affine_iterations,
             RESHAPE_MAX_RESIDUAL,
+            seen,
         )
         if P is None:
             return
