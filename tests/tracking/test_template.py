@@ -635,6 +635,34 @@ def test_a_template_far_off_its_views_axis_moves_to_a_nearer_view(tmp_path):
     assert worst < MAX_OFF_AXIS_DEG + 3.0  # a frame's turn (1.7 deg) past the bar at most
 
 
+@pytest.mark.parametrize("x_px", [245.0, 170.0])
+def test_a_template_cut_far_off_axis_is_cut_again_in_the_view_it_moves_to(x_px):
+    """A template cut 36 deg off its view's axis (magnified unevenly across, which no
+    affine warp undoes elsewhere) moves to a view about the target and is cut again
+    there, at the first clean fix ("view"); one cut 17 deg off the axis is kept when the
+    track moves."""
+    from tracking.frames import ray_to_direction
+    from tracking.template.tracker import RECUT_OFF_AXIS_DEG
+
+    img = scene()
+    t, lut = tracker(TrackerParams(predict=False))
+    t.start(img, lut, (x_px, 85.0, 30.0, 30.0))
+    far = t._cut_off_axis > math.radians(RECUT_OFF_AXIS_DEG)
+    assert far == (x_px > 200)
+    if not far:  # (near the axis nothing moves it: move it by hand)
+        az, el = ray_to_direction(t.lut.view.pixel_to_ray(t.b))
+        t.transfer_to(ViewLUT.build(t.camera, VirtualView(float(az), float(el), W, H, 175.0)))
+    for k in range(3):
+        st = t.update(img, 1.0 + k)
+        assert st.status == TRACKING
+    assert t.transfers == 1
+    events = [e.event for e in t.size_history]
+    if far:
+        assert events == ["start", "view"] and t._cut_off_axis < math.radians(10.0)
+    else:
+        assert events == ["start"]
+
+
 def test_a_box_squashed_far_from_the_first_ones_shape_is_a_loss():
     """The target squashed across, 10 % a frame: the box follows it for a while, is not
     re-cut once its aspect is 1.5 times the first box's, and past 2.5 times it is a loss

@@ -137,6 +137,7 @@ MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
 # while recovering, the aligned fit's correlation counts (beside the search's) only for a
 # fit this good, or as good as the clean fits were before the loss
 REACQUIRE_MAX_RESIDUAL = 0.3
+RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
 
@@ -198,7 +199,7 @@ class SizeEvent:
     stamp_s: float
     width_px: float
     height_px: float
-    event: str  # "start", "grew", "shrank", "shape", "sample"
+    event: str  # "start", "grew", "shrank", "shape", "view", "sample"
 
 
 class TemplateTracker:
@@ -268,6 +269,7 @@ class TemplateTracker:
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
         w, h = self._box_angles()
         self._first_log_aspect = math.log(w / h)
+        self._recut_due = False  # a re-cut at the next clean fix (the track moved views)
         self._last_bar = math.inf  # the last clean bar there was (none yet: any)
         self._loss_bar = math.inf  # ... when the target was last lost
         self.status = TRACKING
@@ -285,6 +287,9 @@ class TemplateTracker:
         self._T_level = (float(core.mean()), float(core.std()))  # the cut's grey levels
         self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
         self.cut_size = self._axis_scales()
+        # how far off its view's axis the template was cut (a move to another view then
+        # calls for a new cut: see _maybe_recut)
+        self._cut_off_axis = _off_axis_rad(self._window_extent(0.0), self.lut.view)
 
     def _average_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
         """A template cut from one frame holds that frame's noise, and matches the next
@@ -1022,6 +1027,11 @@ class TemplateTracker:
                 or abs(ax / ay - 1.0) > p.max_aspect_change
             ):
                 event = "shape"
+            elif self._recut_due:
+                # the first clean fix in a view the track moved to: a template cut far off
+                # its old view's axis is magnified unevenly across (1/cos^2), which no
+                # affine warp undoes in the new view
+                event = "view"
         if event is None:
             return NO_CUT
         if self._aspect_change() > math.log(RECUT_MAX_ASPECT):
@@ -1042,6 +1052,7 @@ class TemplateTracker:
         self.D = np.linalg.inv(self.A) @ self._smoothed(A_old, stamp_s) @ self.D
         self._a_hist = []
         self.recuts += 1
+        self._recut_due = False
         self._correct_drift(image)
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
         return CUT
@@ -1307,6 +1318,9 @@ class TemplateTracker:
         self.b = apply_homography(H, c)
         self.lut = lut
         self.transfers += 1
+        # a template cut in this view at the next clean fix, when the old one was cut far
+        # off its view's axis
+        self._recut_due = self._cut_off_axis > math.radians(RECUT_OFF_AXIS_DEG)
 
     # ------------------------------------------------------------ wide search
     def _wide_search(self, image, stamp_s, bands, t0) -> TrackState:
