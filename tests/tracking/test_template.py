@@ -508,6 +508,23 @@ def test_a_target_whose_centre_a_pole_hides_is_followed_but_not_claimed():
     assert np.max(np.abs(st.corners_view_px.mean(axis=0) - (c + shift))) < 0.3
 
 
+def test_a_walker_leaving_the_centre_is_not_claimed_before_the_centre_is_seen(tmp_path):
+    """A walker crosses the poster while the vehicle turns: the fit about its band finds
+    the band over the designated centre at its first aligned warp and not at its last (it
+    shows less of itself once the fit has moved toward the rest). That frame is not
+    claimed: no false lock while the centre is hidden, and the re-lock follows in the
+    first frame it is seen."""
+    from drivers.sim.record import record
+    from tracking.evaluate import run_tracker, score_rows
+    from tracking.evaluation.sequence import load_sequence
+
+    seq = load_sequence(record("occlusion_turn", tmp_path / "s", duration_s=3.5, progress=False))
+    assert not seq.truth.visible.all()  # the walker hid the centre
+    s = score_rows(seq, run_tracker(seq))
+    assert s.false_lock == 0.0
+    assert all(r is not None and r <= 0.1 for r in s.recovery_s)
+
+
 def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     """A pole slides in over the template's left side, 2 px a frame, while the target
     stays put. Its first columns raise the residual only a little, and the plain fit

@@ -887,19 +887,23 @@ class TemplateTracker:
         self, roi, origin, trust_roi, band_now=None
     ) -> tuple[float, float, bool] | None:
         """The alignment again without the template columns an upright occluder covers:
-        (residual, correlation) over the rest, and whether the band hides the designated
-        centre; None when no such band stands out or it is too wide. band_now: what
+        (residual, correlation) over the rest, and whether the band covered the designated
+        centre at either aligned warp; None when no such band stands out or it is too
+        wide. band_now: what
         _occluder_columns gives at the warp now, when the caller has it already."""
         residual = rho = math.inf
+        hidden = False  # whether the band reached the centre after the first alignment
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
             found = band_now if k == 0 and band_now is not None else None
             bad, over_centre, share = found or self._occluder_columns(roi, origin)
-            if k == 2 and bad is None:
-                return residual, rho, False  # nothing stands across the final warp
+            # over the centre at either aligned warp: an occluder leaving the centre
+            # shows less of itself once the fit has moved toward the rest (a claim one
+            # frame too early, while the centre was still hidden)
+            hidden = hidden or (k > 0 and over_centre)
+            if k == 2 and (bad is None or share <= MAX_OCCLUDED):
+                return residual, rho, hidden  # (nothing may stand across the final warp)
             if bad is None or share > MAX_OCCLUDED:
                 return None
-            if k == 2:
-                return residual, rho, over_centre
             keep = np.tile(~bad, self.n[1])
             residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
             if not math.isfinite(residual):
