@@ -555,6 +555,38 @@ def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     assert np.array_equal(t.T, T)
 
 
+def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
+    """As the creeping pole, lying: a textured crate rises over the template's lower
+    rows, 2 px a frame (the vehicle nearing a low obstacle before the target). The rows
+    it covers are left out, the box stays within 0.75 px of the target while the crate
+    covers up to a third of it (it was pulled 2.8 px and lost), and the crate does not
+    get into the template; once it covers the designated centre the target is not
+    claimed."""
+    img = scene()
+    t, lut = tracker()
+    box = (130, 80, 40, 40)
+    t.start(img, lut, box)
+    T = t.T.copy()
+    x, y, w, h = box
+    expected = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+    rng = np.random.default_rng(0)
+    grain = cv2.GaussianBlur(rng.uniform(0, 255, img.shape).astype(np.float32), (0, 0), 1.5)
+    grain = np.clip((grain - grain.mean()) * 4 + 128, 0, 255).astype(np.uint8)
+
+    def crate(top):
+        out = img.copy()
+        out[top:] = grain[top:]
+        return out
+
+    for i in range(1, 10):
+        st = t.update(crate(124 - 2 * i), i / 15)  # its top reaches y = 106
+        assert st.status == TRACKING
+        assert np.abs(st.corners_view_px - expected).max() < 0.75, i
+    assert np.array_equal(t.T, T)
+    st = t.update(crate(98), 10 / 15)  # over the centre row (y = 100)
+    assert st.status != TRACKING
+
+
 def test_a_followed_target_keeps_its_shape_behind_the_pole():
     """While the pole hides the designated centre, the fit about it is pulled out of
     shape: the track follows where the target is, but the warp keeps its own size."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracking.template.occluder import MAX_OCCLUDED, occluder_band
+from tracking.template.occluder import MAX_OCCLUDED, occluder_mask
 from tracking.template.warp import mean_square, normalised_error, sample_homography
 
 DRIFT_CORRECTION_MAX = 0.15  # of the box's diagonal: the largest corner move kept
@@ -85,17 +85,17 @@ class FirstTemplate:
         if e is None:
             return None
         if seen is None:
-            found = occluder_band(e)
+            found = occluder_mask(e)
         else:  # the error over the seen samples, in place, for the band's columns
             img = np.zeros(nx * ny)
             img[seen] = e
-            found = occluder_band(img.reshape(ny, nx), seen.reshape(ny, nx))
+            found = occluder_mask(img.reshape(ny, nx), seen.reshape(ny, nx))
         if found is None:
             return None if mean_square(e) > max_residual else P_whole
-        core, band = found
-        if core.mean() > MAX_OCCLUDED:
+        covered, share = found
+        if share > MAX_OCCLUDED:
             return None
-        keep = np.tile(~band, ny) if seen is None else np.tile(~band, ny) & seen
+        keep = ~covered.reshape(-1) if seen is None else ~covered.reshape(-1) & seen
         P_rest = self._refine(roi, origin, aff, P, n, iterations, keep)
         e_rest = None if P_rest is None else self._error(roi, origin, aff, P_rest, n, keep)
         if e_rest is None:

@@ -1,5 +1,7 @@
-"""An upright occluder (a pole, a passer-by) across part of a template: the columns of an
-alignment's error that stand out from the rest. Pure functions on error images."""
+"""An occluder across part of a template: the columns of an alignment's error that stand
+out from the rest (an upright one: a pole, a passer-by) or, when none do, its rows (a
+lying one: a crate or a car's body rising over the target's lower part as the vehicle
+nears it). Pure functions on error images."""
 
 from __future__ import annotations
 
@@ -45,3 +47,20 @@ def occluder_band(
     band[1:] |= core[:-1]
     band[:-1] |= core[1:]
     return core, band
+
+
+def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+    """(covered, share): the samples (ny, nx bool) an occluder's band covers, with its
+    half-covered edges, and the share of the columns (upright band) or rows (lying band)
+    its core covers; upright bands first, rows only when no column stands out. None when
+    neither does. e, seen: as occluder_band."""
+    ny, nx = e.shape
+    found = occluder_band(e, seen)
+    if found is not None:
+        core, band = found
+        return np.broadcast_to(band[None, :], (ny, nx)), float(core.mean())
+    found = occluder_band(e.T, None if seen is None else seen.T)
+    if found is not None:
+        core, band = found
+        return np.broadcast_to(band[:, None], (ny, nx)), float(core.mean())
+    return None

@@ -61,7 +61,7 @@ from tracking.template.blooming import (
     suppress_blooming,
 )
 from tracking.template.drift import FirstTemplate, modest
-from tracking.template.occluder import MAX_OCCLUDED, occluder_band
+from tracking.template.occluder import MAX_OCCLUDED, occluder_mask
 from tracking.template.warp import (
     affine_shape,
     box_size,
@@ -458,7 +458,7 @@ class TemplateTracker:
             # bloom's business: the samples it invented count for nothing already). The fit
             # about the band is taken when the band carried most of the residual: columns
             # that only stand out a little are the target's own sharp detail misaligned
-            band_now = self._occluder_columns(roi, origin)
+            band_now = self._occluder(roi, origin)
             bad, hidden_centre, share = band_now
             ok = not hidden_centre
             if ok and bad is not None and share <= MAX_OCCLUDED and p.aligner == "ic":
@@ -890,12 +890,12 @@ class TemplateTracker:
         (residual, correlation) over the rest, and whether the band covered the designated
         centre at either aligned warp; None when no such band stands out or it is too
         wide. band_now: what
-        _occluder_columns gives at the warp now, when the caller has it already."""
+        _occluder gives at the warp now, when the caller has it already."""
         residual = rho = math.inf
         hidden = False  # whether the band reached the centre after the first alignment
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
             found = band_now if k == 0 and band_now is not None else None
-            bad, over_centre, share = found or self._occluder_columns(roi, origin)
+            bad, over_centre, share = found or self._occluder(roi, origin)
             # over the centre at either aligned warp: an occluder leaving the centre
             # shows less of itself once the fit has moved toward the rest (a claim one
             # frame too early, while the centre was still hidden)
@@ -904,28 +904,30 @@ class TemplateTracker:
                 return residual, rho, hidden  # (nothing may stand across the final warp)
             if bad is None or share > MAX_OCCLUDED:
                 return None
-            keep = np.tile(~bad, self.n[1])
-            residual, rho = self._refine_weighted(roi, origin, trust_roi, keep)
+            residual, rho = self._refine_weighted(roi, origin, trust_roi, ~bad)
             if not math.isfinite(residual):
                 return None
         return None
 
-    def _occluder_columns(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
-        """(nx,) bool: the template columns an upright occluder covers at the warp now
-        (with the band's edges), or None when none stands out; whether the band covers
-        the designated centre; the share of the columns the band itself covers."""
+    def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
+        """(n,) bool: the template samples an occluder's band covers at the warp now (an
+        upright band's columns, or a lying one's rows, with the band's edges), or None
+        when none stands out; whether the band covers the designated centre; the share of
+        the columns (rows) the band itself covers."""
         nx, ny = self.n
         e = self._error(roi, origin, nx, ny)
-        found = None if e is None else occluder_band(e)
+        found = None if e is None else occluder_mask(e)
         if found is None:
             return None, False, 0.0
-        core, bad = found  # the band without and with its half-covered edges
-        # the designated centre's column: the box in template samples is D @ box_first
+        covered, share = found  # the band with its half-covered edges
+        # the designated centre's sample: the box in template samples is D @ box_first
         centre = self.D @ self._box_first.mean(axis=0)
         j = int(round(float(centre[0]) + (nx - 1) / 2))
-        # hidden when the band or its edges reach the centre: a column's margin, since
+        i = int(round(float(centre[1]) + (ny - 1) / 2))
+        # hidden when the band or its edges reach the centre: a sample's margin, since
         # the centre point goes behind the occluder before the band's core reaches it
-        return bad, not 0 <= j < nx or bool(bad[j]), float(core.mean())
+        hidden = not (0 <= j < nx and 0 <= i < ny) or bool(covered[i, j])
+        return covered.reshape(-1), hidden, share
 
     def _weights(
         self, trust_roi: np.ndarray | None, origin: np.ndarray, keep: np.ndarray | None = None
@@ -1040,7 +1042,7 @@ class TemplateTracker:
             return NO_CUT
         if self._aspect_change() > math.log(RECUT_MAX_ASPECT):
             return REFUSED
-        if self._occluder_columns(roi, origin)[0] is not None:
+        if self._occluder(roi, origin)[0] is not None:
             return REFUSED
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
