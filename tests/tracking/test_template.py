@@ -555,6 +555,31 @@ def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     assert np.array_equal(t.T, T)
 
 
+def test_a_loss_a_frame_after_a_re_lock_coasts_on_the_motion_before():
+    """A target moving 3 px a frame is lost (hidden), found again for one frame and lost
+    again: the re-lock's fresh filter has measured no rate yet, so the coasting guess
+    keeps the motion seen at the first loss (it had held still, and a vehicle in a
+    turn lost the target for good; its clock starts at the second loss)."""
+    img = scene()
+    t, lut = tracker(TrackerParams())
+    t.start(img, lut, (130, 80, 40, 40), 0.0)
+    c, dt = np.array([150.0, 100.0]), 1 / 15
+
+    def at(x):
+        return warp_about(img, np.eye(2), c, np.array([x, 0.0]))
+
+    hidden = np.full_like(img, 128)
+    for k in range(1, 8):
+        assert t.update(at(3.0 * k), k * dt).status == TRACKING
+    assert t.update(hidden, 8 * dt).status != TRACKING
+    moving = t._coast[0]
+    assert abs(moving) > 0.2  # rad/s: 3 px a frame at f = 175 and 15 Hz is 0.26
+    assert t.update(at(27.0), 9 * dt).status == TRACKING
+    assert t.kf.rates_rad_s == (0.0, 0.0)
+    assert t.update(hidden, 10 * dt).status != TRACKING
+    assert t._coast == (moving, pytest.approx(t._coast[1]), 10 * dt)
+
+
 def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
     """As the creeping pole, lying: a textured crate rises over the template's lower
     rows, 2 px a frame (the vehicle nearing a low obstacle before the target). The rows

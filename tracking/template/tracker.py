@@ -560,7 +560,10 @@ class TemplateTracker:
         else:
             self.A, self.b, self.lut, self._a_hist = A0, b0, lut0, hist0
             if self.status == TRACKING:  # the motion at the loss, for the coasting guess
-                self._coast = (*self.kf.rates_rad_s, stamp_s)  # rates at the loss, and when
+                # (rates at the loss, and when); a filter restarted at a re-lock a frame
+                # ago has measured no rate yet: the motion at the loss before still holds
+                rates = self.kf.rates_rad_s if self.kf.updates > 2 else self._coast[:2]
+                self._coast = (*rates, stamp_s)
             self.kf.miss()
             status = RECOVERING
             if self.status == WIDE_SEARCH:
