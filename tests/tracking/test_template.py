@@ -572,12 +572,47 @@ def test_a_loss_a_frame_after_a_re_lock_coasts_on_the_motion_before():
     for k in range(1, 8):
         assert t.update(at(3.0 * k), k * dt).status == TRACKING
     assert t.update(hidden, 8 * dt).status != TRACKING
-    moving = t._coast[0]
-    assert abs(moving) > 0.2  # rad/s: 3 px a frame at f = 175 and 15 Hz is 0.26
+    moving = t._coast[:2]
+    assert abs(moving[0]) > 0.2  # rad/s: 3 px a frame at f = 175 and 15 Hz is 0.26
     assert t.update(at(27.0), 9 * dt).status == TRACKING
     assert t.kf.rates_rad_s == (0.0, 0.0)
     assert t.update(hidden, 10 * dt).status != TRACKING
-    assert t._coast == (moving, pytest.approx(t._coast[1]), 10 * dt)
+    assert t._coast == (*moving, 10 * dt)
+    # two fixes after the re-lock, the filter has measured the motion itself: that is kept
+    assert t.update(at(33.0), 11 * dt).status == TRACKING
+    assert t.update(at(36.0), 12 * dt).status == TRACKING
+    measured = t.kf.rates_rad_s
+    assert t.update(hidden, 13 * dt).status != TRACKING
+    assert t._coast == (*measured, 13 * dt) and measured != moving
+
+
+def test_an_occluders_band_is_found_in_columns_then_in_rows_over_the_seen_samples():
+    """occluder_mask on error images whose answer is known: a band of columns; a band of
+    rows when no column stands out; and, with part of the box out of the view, the
+    columns beyond it neither in the band nor in its share, which is of the columns the
+    view holds."""
+    from tracking.template.occluder import occluder_mask
+
+    rng = np.random.default_rng(3)
+    e = rng.normal(0.0, 0.2, (20, 30))
+    upright = e.copy()
+    upright[:, 10:14] = 2.0
+    covered, share = occluder_mask(upright)
+    assert covered.all(axis=0)[10:14].all() and not covered[:, :8].any()
+    assert share == pytest.approx(4 / 30)
+    lying = e.copy()
+    lying[15:, :] = 2.0
+    covered, share = occluder_mask(lying)
+    assert covered.all(axis=1)[15:].all() and not covered[:13].any()
+    assert share == pytest.approx(5 / 20)
+    seen = np.ones(e.shape, bool)
+    seen[:, :12] = False  # out of the view: its errors are no evidence
+    beyond = e.copy()
+    beyond[:, :12] = 5.0
+    beyond[:, 16:24] = 2.0  # 8 of the 18 columns in the view
+    covered, share = occluder_mask(beyond, seen)
+    assert not covered[:, :12].any() and covered.all(axis=0)[16:24].all()
+    assert share == pytest.approx(8 / 18)
 
 
 def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
@@ -585,8 +620,8 @@ def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
     rows, 2 px a frame (the vehicle nearing a low obstacle before the target). The rows
     it covers are left out, the box stays within 0.75 px of the target while the crate
     covers up to a third of it (it was pulled 2.8 px and lost), and the crate does not
-    get into the template; once it covers the designated centre the target is not
-    claimed."""
+    get into the template. Its band's edge over the designated centre's row hides the
+    centre."""
     img = scene()
     t, lut = tracker()
     box = (130, 80, 40, 40)
@@ -608,8 +643,16 @@ def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
         assert st.status == TRACKING
         assert np.abs(st.corners_view_px - expected).max() < 0.75, i
     assert np.array_equal(t.T, T)
-    st = t.update(crate(98), 10 / 15)  # over the centre row (y = 100)
-    assert st.status != TRACKING
+    # the band's rows, and whether its edge reaches the centre's row (y = 100, row 20)
+    t2, lut2 = tracker()
+    t2.start(img, lut2, box)
+    nx, ny = t2.n
+    for top, hidden in ((112, False), (102, False), (101, True)):
+        covered, over_centre, share = t2._occluder(*t2._roi(crate(top), pad=2))
+        rows = covered.reshape(ny, nx).all(axis=1)
+        # within the crate (and its edges: a blurred row, the band's own), to the last rows
+        assert rows[-5:].all() and not rows[: top - y - 2].any(), top
+        assert over_centre == hidden and share <= 0.5, top
 
 
 def test_a_followed_target_keeps_its_shape_behind_the_pole():

@@ -1,6 +1,6 @@
 """Drift correction of the designated box (Matthews, Ishikawa & Baker's template-update
-correction): the first template, aligned over the whole grown box by a homography of
-its own coordinates.
+correction): the first template, aligned over the whole grown box (the part of it in the
+view) by a homography of its own coordinates.
 
 Each re-cut carries the designated box on one estimate, and their small errors of scale
 add up at the corners of a box that has grown far beyond the template; a large box seen
@@ -71,10 +71,10 @@ class FirstTemplate:
     ) -> np.ndarray | None:
         """P refined so that the first template matches roi (view pixels from `origin`,
         already low-passed at the template's sampling); None when the template does not
-        match (residual over max_residual) or the patch is flat. seen (n,) bool: the
-        samples in the view, when part of the box is out of it (the rest is then aligned,
-        normalised over itself). Where something upright stands across the box (an
-        occluder's band), the alignment runs again without its columns (normalised over
+        match (residual over max_residual) or the patch is flat. seen (nx * ny,) bool,
+        row-major: the samples in the view, when part of the box is out of it (the rest is
+        then aligned, normalised over itself). Where an occluder's band (columns or rows)
+        stands across the box, the alignment runs again without it (normalised over
         the rest), which would pull the correction with them; that fit is kept only when
         the rest then matches better than the whole box did (the band carried the error;
         the kept samples' own fit would always do better on them than the whole box's

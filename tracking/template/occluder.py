@@ -7,27 +7,49 @@ from __future__ import annotations
 
 import numpy as np
 
-# columns whose mean squared error is this many times the median (and at least
+# columns (rows) whose mean squared error is this many times the median (and at least
 # OCCLUDER_MIN, per unit-variance sample) seed a band; it runs on over neighbours at half
 # that bar, since an occluder stands out less where the target behind it looks like it
 OCCLUDER_RATIO = 4.0
 OCCLUDER_MIN = 0.6
-# of the template's columns, the band's core (not its edges): past it too little is left
-# (one coming in from a side has reached the designated centre by then anyway)
+# of the template's columns (rows) in the view, the band's core (not its edges): past it
+# too little is left (one coming in from a side or from below has reached the designated
+# centre by then anyway)
 MAX_OCCLUDED = 0.5
 
 
-def occluder_band(
-    e: np.ndarray, seen: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray] | None:
+def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(core, band), each (nx,) bool: the columns of an error image e (ny, nx; the warped
     patch minus the template, both variance-normalised) that an occluder covers, and the
-    same with its half-covered edges; None when no column stands out. seen (ny, nx) bool:
-    the samples that count (the others, out of the view, are no evidence), all if None."""
-    if seen is None:
-        col = (e * e).mean(axis=0)
-    else:
-        col = (e * e * seen).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+    same with its half-covered edges; None when no column stands out."""
+    return _band(e, np.ones(e.shape, bool))
+
+
+def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+    """(covered, share): the samples (ny, nx bool) an occluder's band covers, with its
+    half-covered edges, and the share of the columns (an upright band) or rows (a lying
+    one) in the view that its core covers; upright bands first, rows only when no column
+    stands out. None when neither does. e: as occluder_band; seen (ny, nx) bool: the
+    samples that count (the others, out of the view, are no evidence), all if None."""
+    ny, nx = e.shape
+    seen = np.ones((ny, nx), bool) if seen is None else seen
+    for err, valid, upright in ((e, seen, True), (e.T, seen.T, False)):
+        found = _band(err, valid)
+        if found is not None:
+            core, band = found
+            share = float(core.sum()) / max(int(valid.any(axis=0).sum()), 1)
+            covered = band[None, :] if upright else band[:, None]
+            return np.broadcast_to(covered, (ny, nx)), share
+    return None
+
+
+def _band(e: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """occluder_band over the samples in seen: columns wholly out of it are in neither
+    the median nor the band."""
+    valid = seen.any(axis=0)
+    col = (e * e * seen).sum(axis=0)[valid] / seen.sum(axis=0)[valid]
+    if col.size == 0:
+        return None
     ordered = np.sort(col)  # the median without np.median's overhead (a few columns)
     m = len(col) // 2
     median = ordered[m] if len(col) % 2 else (ordered[m - 1] + ordered[m]) / 2
@@ -46,21 +68,8 @@ def occluder_band(
     band = core.copy()
     band[1:] |= core[:-1]
     band[:-1] |= core[1:]
-    return core, band
-
-
-def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
-    """(covered, share): the samples (ny, nx bool) an occluder's band covers, with its
-    half-covered edges, and the share of the columns (upright band) or rows (lying band)
-    its core covers; upright bands first, rows only when no column stands out. None when
-    neither does. e, seen: as occluder_band."""
-    ny, nx = e.shape
-    found = occluder_band(e, seen)
-    if found is not None:
-        core, band = found
-        return np.broadcast_to(band[None, :], (ny, nx)), float(core.mean())
-    found = occluder_band(e.T, None if seen is None else seen.T)
-    if found is not None:
-        core, band = found
-        return np.broadcast_to(band[:, None], (ny, nx)), float(core.mean())
-    return None
+    if valid.all():
+        return core, band
+    core_all, band_all = np.zeros(len(valid), bool), np.zeros(len(valid), bool)
+    core_all[valid], band_all[valid] = core, band
+    return core_all, band_all

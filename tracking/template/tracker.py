@@ -20,7 +20,7 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
 6. loss detection: the result is rejected when the variance-normalised residual is
    above 1, rises faster than a set rate, the correlation is under rho_min, or the
    alignment reshaped the warp more than a frame can; a rejected match gets a second
-   look without the columns an upright occluder covers (occluder.py), and so does a
+   look without the columns (or rows) an occluder covers (occluder.py), and so does a
    passing one that is not clean (BAND_MAX_LEFT); a match is never claimed while an
    occluder covers the designated centre, nor a box whose shape is far from the first
    box's (MAX_ASPECT), nor a re-lock that fits worse than the target did;
@@ -98,7 +98,7 @@ MIN_TRUSTED = 0.25  # of a template's samples, the share that must be the camera
 # the correlation, which holds, and the alignment takes the rest
 RECOVERY_TURNS_DEG = (12.0, -12.0, 24.0, -24.0)
 TURN_MARGIN = 0.03  # a turned peak must beat the held one by this: ground vehicles hardly roll
-# an upright occluder across part of the target (occluder.py): the rest must match on its
+# an occluder across part of the target (occluder.py): the rest must match on its
 # own, and never with the designated centre hidden (what the operator chose must be seen)
 OCCLUDER_MIN_CORRELATION = 0.5  # the search's peak that is worth the second look
 HALF_MIN_CORRELATION = 0.7  # a half of the template's peak that is worth a start there
@@ -269,7 +269,6 @@ class TemplateTracker:
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
         w, h = self._box_angles()
         self._first_log_aspect = math.log(w / h)
-        self._recut_due = False  # a re-cut at the next clean fix (the track moved views)
         self._last_bar = math.inf  # the last clean bar there was (none yet: any)
         self._loss_bar = math.inf  # ... when the target was last lost
         self.status = TRACKING
@@ -287,8 +286,9 @@ class TemplateTracker:
         self._T_level = (float(core.mean()), float(core.std()))  # the cut's grey levels
         self._T_trust: np.ndarray | None = None  # (n,) False where the cut was invented
         self.cut_size = self._axis_scales()
-        # how far off its view's axis the template was cut (a move to another view then
-        # calls for a new cut: see _maybe_recut)
+        # the view the template was cut in, and how far off its axis (a track in another
+        # view then calls for a new cut: see _maybe_recut)
+        self._cut_view = self.lut.view
         self._cut_off_axis = _off_axis_rad(self._window_extent(0.0), self.lut.view)
 
     def _average_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
@@ -453,8 +453,8 @@ class TemplateTracker:
             and self._T_trust is None
             and residual > min(CENTRE_CHECK_RESIDUAL, bar)
         ):
-            # matched, but not cleanly: is something upright across it (a pole creeping
-            # in pulls the whole fit its way), or across its centre? (a bloom's band is the
+            # matched, but not cleanly: is something across it (a pole creeping in pulls
+            # the whole fit its way), or across its centre? (a bloom's band is the
             # bloom's business: the samples it invented count for nothing already). The fit
             # about the band is taken when the band carried most of the residual: columns
             # that only stand out a little are the target's own sharp detail misaligned
@@ -562,7 +562,7 @@ class TemplateTracker:
             if self.status == TRACKING:  # the motion at the loss, for the coasting guess
                 # (rates at the loss, and when); a filter restarted at a re-lock a frame
                 # ago has measured no rate yet: the motion at the loss before still holds
-                rates = self.kf.rates_rad_s if self.kf.updates > 2 else self._coast[:2]
+                rates = self.kf.rates_rad_s if self.kf.updates > 1 else self._coast[:2]
                 self._coast = (*rates, stamp_s)
             self.kf.miss()
             status = RECOVERING
@@ -889,13 +889,12 @@ class TemplateTracker:
     def _around_occluder(
         self, roi, origin, trust_roi, band_now=None
     ) -> tuple[float, float, bool] | None:
-        """The alignment again without the template columns an upright occluder covers:
+        """The alignment again without the template samples an occluder's band covers:
         (residual, correlation) over the rest, and whether the band covered the designated
         centre at either aligned warp; None when no such band stands out or it is too
-        wide. band_now: what
-        _occluder gives at the warp now, when the caller has it already."""
+        wide. band_now: what _occluder gives at the warp now, when the caller has it."""
         residual = rho = math.inf
-        hidden = False  # whether the band reached the centre after the first alignment
+        hidden = False  # whether the band reached the centre after either alignment
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
             found = band_now if k == 0 and band_now is not None else None
             bad, over_centre, share = found or self._occluder(roi, origin)
@@ -913,10 +912,10 @@ class TemplateTracker:
         return None
 
     def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
-        """(n,) bool: the template samples an occluder's band covers at the warp now (an
-        upright band's columns, or a lying one's rows, with the band's edges), or None
-        when none stands out; whether the band covers the designated centre; the share of
-        the columns (rows) the band itself covers."""
+        """(nx * ny,) bool, row-major: the template samples an occluder's band covers at
+        the warp now (an upright band's columns, or a lying one's rows, with the band's
+        edges), or None when none stands out; whether the band covers the designated
+        centre; the share of the columns (rows) the band itself covers."""
         nx, ny = self.n
         e = self._error(roi, origin, nx, ny)
         found = None if e is None else occluder_mask(e)
@@ -1014,7 +1013,7 @@ class TemplateTracker:
         image: np.ndarray,
     ) -> str:
         """Re-cut at the reference size, same centre, when size or shape drifted too far:
-        from `raw` (view pixels from origin), unless something upright stands across the
+        from `raw` (view pixels from origin), unless an occluder's band stands across the
         patch in `roi` (raw low-passed at the warp's scale) or its shape is far from the
         first box's (either would be cut into the template, and followed from then on).
         CUT, NO_CUT (none due, or the cut had too little texture) or REFUSED."""
@@ -1036,10 +1035,11 @@ class TemplateTracker:
                 or abs(ax / ay - 1.0) > p.max_aspect_change
             ):
                 event = "shape"
-            elif self._recut_due:
-                # the first clean fix in a view the track moved to: a template cut far off
-                # its old view's axis is magnified unevenly across (1/cos^2), which no
-                # affine warp undoes in the new view
+            elif self.lut.view != self._cut_view and self._cut_off_axis > math.radians(
+                RECUT_OFF_AXIS_DEG
+            ):
+                # in another view than the template's: a template cut far off its view's
+                # axis is magnified unevenly across (1/cos^2), which no affine warp undoes
                 event = "view"
         if event is None:
             return NO_CUT
@@ -1061,7 +1061,6 @@ class TemplateTracker:
         self.D = np.linalg.inv(self.A) @ self._smoothed(A_old, stamp_s) @ self.D
         self._a_hist = []
         self.recuts += 1
-        self._recut_due = False
         self._correct_drift(image)
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
         return CUT
@@ -1105,6 +1104,7 @@ class TemplateTracker:
             )
             if seen.mean() < DRIFT_MIN_SEEN:
                 return
+            seen = None if seen.all() else seen  # (only the padding reached out)
             x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, view.width), min(y1, view.height)
         rect = (x0, y0, x1, y1)
         raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
@@ -1327,9 +1327,6 @@ class TemplateTracker:
         self.b = apply_homography(H, c)
         self.lut = lut
         self.transfers += 1
-        # a template cut in this view at the next clean fix, when the old one was cut far
-        # off its view's axis
-        self._recut_due = self._cut_off_axis > math.radians(RECUT_OFF_AXIS_DEG)
 
     # ------------------------------------------------------------ wide search
     def _wide_search(self, image, stamp_s, bands, t0) -> TrackState:
@@ -1373,6 +1370,7 @@ class TemplateTracker:
                 self._residuals = []  # the target may look otherwise now
                 self._sizes = []  # ... and its size is this fix's, not one from before
                 self._clean = (stamp_s, self._log_size())
+                self._coast = (0.0, 0.0, stamp_s)  # (the sweep runs with the vehicle stopped)
                 az, el = self.lut.view.pixel_to_direction_fast(*self.b)
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
                 self._last_good_s = stamp_s
