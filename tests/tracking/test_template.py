@@ -225,6 +225,23 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
         )
 
 
+def test_the_wide_search_sweeps_a_third_of_the_sectors_a_frame():
+    """Each frame of the wide search searches the sector it started in and the next third
+    of the others: every sector within SWEEP_FRAMES frames."""
+    from tracking.template.wide_search import SWEEP_FRAMES, WideSearch
+
+    lut = identity_lut()
+    w = WideSearch(lut.camera, lut.view, 0.0, 0.0, 1.0, (20, 20), 8, 20.0, 0.0)
+    template = scene()[90:110, 140:160].astype(np.float32)
+    seen = []
+    for _ in range(SWEEP_FRAMES):
+        sectors = [sector for _, sector, _ in w.peaks(scene(), template)]
+        assert sectors[0] is w.sectors[0]
+        assert len(sectors) - 1 == math.ceil((len(w.sectors) - 1) / SWEEP_FRAMES)
+        seen += sectors[1:]
+    assert {id(s) for s in seen} == {id(s) for s in w.sectors[1:]}
+
+
 def test_ecc_aligner_recovers_the_same_warp():
     img = scene()
     t, lut = tracker(TrackerParams(predict=False, aligner="ecc"))

@@ -1,6 +1,7 @@
 """The tracker's wide search: after recovering has failed for a while (the vehicle
 stopped), the template is searched for all around, one small window per 20 deg sector
-of azimuth at the lost target's elevation, by normalised correlation.
+of azimuth at the lost target's elevation, by normalised correlation; a third of the
+sectors a frame, besides the one the search started in.
 
 The sectors' lookup tables are built once when the search starts, sampled at the
 template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
@@ -17,6 +18,8 @@ import numpy as np
 from tracking.cameras import Camera
 from tracking.template.warp import lowpass
 from tracking.views import VirtualView, lookup_maps
+
+SWEEP_FRAMES = 3  # frames a whole sweep takes (the start's sector is searched in each)
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +59,7 @@ class WideSearch:
     ) -> None:
         self.since_s = since_s
         self.scale = scale
+        self._next = 0  # the next of the other sectors to search
         half_sector = math.radians(sector_deg) / 2
         nx, ny = n
         w = int(math.ceil(2 * view.f * math.tan(half_sector) / scale)) + nx + 2
@@ -81,11 +85,17 @@ class WideSearch:
             self.sectors.append(Sector(v, mx, my, scale, (w, h)))
 
     def peaks(self, image: np.ndarray, template_u8: np.ndarray) -> list[tuple]:
-        """(rho, sector, loc) of each sector's correlation peak in a (debloomed) camera
-        image, the sector holding the search's start first."""
+        """(rho, sector, loc) of the correlation peaks in a (debloomed) camera image of the
+        sector holding the search's start and of the next 1/SWEEP_FRAMES of the others
+        (a whole sweep takes SWEEP_FRAMES frames: a frame's time stays bounded, and the
+        vehicle is stopped meanwhile), the start's sector first."""
+        rest = self.sectors[1:]
+        m = math.ceil(len(rest) / SWEEP_FRAMES)
+        take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
+        self._next = (self._next + m) % max(len(rest), 1)
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
-        for sector in self.sectors:
+        for sector in self.sectors[:1] + take:
             win = cv2.remap(
                 search_img,
                 sector.map_x,
