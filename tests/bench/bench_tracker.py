@@ -8,6 +8,7 @@ OpenCV is pinned to one thread; frames come from a recorded approach.
 from __future__ import annotations
 
 import csv
+import math
 import statistics
 import subprocess
 import sys
@@ -21,6 +22,7 @@ import numpy as np
 from drivers.sim.record import record
 from tracking.evaluation.sequence import load_sequence
 from tracking.template import WIDE_SEARCH, TemplateTracker, TrackerGroup, TrackerParams
+from tracking.template.wide_search import SWEEP_FRAMES
 from tracking.views import ViewBank, ViewLUT
 
 REPEATS = 5
@@ -135,11 +137,13 @@ def main() -> int:
         t._wide_search(img, ts, None, t0)
         sweeps.append(time.perf_counter() - t0)
     k = int(round(360 / t.params.wide_sector_deg))
+    per_frame = 1 + math.ceil((k - 1) / SWEEP_FRAMES)  # the start's sector and a third
+    frame_ms = statistics.median(sweeps) * 1000
     print(
-        f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first sweep (builds "
-        f"tables) {first * 1000:.1f} ms; later sweeps {statistics.median(sweeps) * 1000:.1f} ms"
-        f" = {statistics.median(sweeps) * 1000 / k:.2f} ms per sector (the paper: ~100 ms per"
-        f" 20 deg; goal <= 30 ms)"
+        f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first frame (builds "
+        f"tables) {first * 1000:.1f} ms; later frames {frame_ms:.1f} ms ({per_frame} sectors"
+        f" each; the whole sweep in {SWEEP_FRAMES} frames, {SWEEP_FRAMES * frame_ms:.1f} ms)"
+        f" (the paper: ~100 ms per 20 deg; goal <= 30 ms)"
     )
     return 0
 
