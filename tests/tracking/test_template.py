@@ -688,10 +688,10 @@ def test_a_followed_target_keeps_its_shape_behind_the_pole():
     assert np.abs(t.A - A).max() < 0.01 * A[0, 0]  # the fits about it moved it by 2 %
 
 
-def test_the_drift_correction_leaves_out_a_pole_across_the_box():
-    """As the drift correction test, with a pole across a sixth of the grown box: the
-    first template is aligned on the rest, and the corners come back within half a pixel
-    (a band across the box used to refuse the correction, and the drift stayed)."""
+def _grown_and_drifted():
+    """The drift correction test's start: a box grown 1.6 times about c (a re-cut on the
+    way) whose carried shape is then made to drift by 8 %: the scene, the tracker, c, and
+    the corners the box should have."""
     img = scene()
     t, lut = tracker(TrackerParams(predict=False))
     box = (135.0, 85.0, 30.0, 30.0)
@@ -703,6 +703,14 @@ def test_the_drift_correction_leaves_out_a_pole_across_the_box():
     t.D = t.D @ np.diag([1.08, 0.95])
     x, y, w, h = box
     expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
+    return img, t, c, expected
+
+
+def test_the_drift_correction_leaves_out_a_pole_across_the_box():
+    """As the drift correction test, with a pole across a sixth of the grown box: the
+    first template is aligned on the rest, and the corners come back within half a pixel
+    (a band across the box used to refuse the correction, and the drift stayed)."""
+    img, t, c, expected = _grown_and_drifted()
     assert np.abs(t.designated_corners() - expected).max() > 1.0
     poled = _pole(warp_about(img, np.eye(2) * 1.6, c, np.zeros(2)), 158, 8)
     before = t.drift_corrections
@@ -718,19 +726,10 @@ def test_the_drift_correction_holds_a_box_reaching_out_of_the_view():
     first template is aligned on the part the view holds, and every corner, those out of
     the view too, comes back within half a pixel (such a box used to refuse the
     correction, and the drift stayed)."""
-    img = scene()
-    t, lut = tracker(TrackerParams(predict=False))
-    box = (135.0, 85.0, 30.0, 30.0)
-    t.start(img, lut, box)
-    c = np.array([150.0, 100.0])
-    for k, s in enumerate([1.15, 1.3, 1.45, 1.6]):
-        st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
-    assert st.status == TRACKING and t.recuts >= 1
-    t.D = t.D @ np.diag([1.08, 0.95])
+    img, t, c, expected = _grown_and_drifted()
     up = np.array([0.0, -82.0])  # the grown box's top (24 px above its centre) at -6
     t.b = t.b + up
-    x, y, w, h = box
-    expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c + up
+    expected = expected + up
     assert expected[:, 1].min() < 0 and np.abs(t.designated_corners() - expected).max() > 1.0
     moved = warp_about(img, np.eye(2) * 1.6, c, up)
     before = t.drift_corrections
