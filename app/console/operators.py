@@ -121,6 +121,10 @@ class Operators:
         pool.shutdown(wait=False, cancel_futures=True)
 
     def _ping(self, client) -> None:
+        # a ping waits its turn in the pool: a page closed meanwhile gets none (viser would
+        # queue it on the dead connection, and warn); it gives no beat either way
+        if client.client_id not in self.page.server.get_clients():
+            return
         t0 = time.monotonic()
         try:  # a round trip through the page's JavaScript
             client.local_storage.get_item("omniteleop-heartbeat", timeout=2.0)
