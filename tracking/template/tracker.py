@@ -827,7 +827,9 @@ class TemplateTracker:
         T = self.T.reshape(-1)
         moved = math.inf  # samples the warp has moved since the weights were taken
         for _ in range(self.params.affine_iterations):
-            if moved > 0.5:  # the weights (and the Hessian) again only once it has moved
+            # the weights (and the Hessian) again once the warp has moved, where they
+            # depend on it (bloom's invented pixels are where they are in the view)
+            if moved > 0.5 and (trust_roi is not None or math.isinf(moved)):
                 wt = self._weights(trust_roi, origin, keep).astype(np.float64)
                 n = wt.sum()
                 if n < MIN_TRUSTED * wt.size:
