@@ -22,7 +22,7 @@ def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(core, band), each (nx,) bool: the columns of an error image e (ny, nx; the warped
     patch minus the template, both variance-normalised) that an occluder covers, and the
     same with its half-covered edges; None when no column stands out."""
-    return _band(e, np.ones(e.shape, bool))
+    return _band(e, None)
 
 
 def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
@@ -32,22 +32,26 @@ def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.nda
     stands out. None when neither does. e: as occluder_band; seen (ny, nx) bool: the
     samples that count (the others, out of the view, are no evidence), all if None."""
     ny, nx = e.shape
-    seen = np.ones((ny, nx), bool) if seen is None else seen
-    for err, valid, upright in ((e, seen, True), (e.T, seen.T, False)):
+    seen_t = None if seen is None else seen.T
+    for err, valid, upright in ((e, seen, True), (e.T, seen_t, False)):
         found = _band(err, valid)
         if found is not None:
             core, band = found
-            share = float(core.sum()) / max(int(valid.any(axis=0).sum()), 1)
+            lines = len(core) if valid is None else int(valid.any(axis=0).sum())
             covered = band[None, :] if upright else band[:, None]
-            return np.broadcast_to(covered, (ny, nx)), share
+            return np.broadcast_to(covered, (ny, nx)), float(core.sum()) / max(lines, 1)
     return None
 
 
-def _band(e: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """occluder_band over the samples in seen: columns wholly out of it are in neither
-    the median nor the band."""
-    valid = seen.any(axis=0)
-    col = (e * e * seen).sum(axis=0)[valid] / seen.sum(axis=0)[valid]
+def _band(e: np.ndarray, seen: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """occluder_band over the samples in seen (all if None): columns wholly out of it are
+    in neither the median nor the band."""
+    if seen is None:
+        valid = None
+        col = (e * e).mean(axis=0)
+    else:
+        valid = seen.any(axis=0)
+        col = (e * e * seen).sum(axis=0)[valid] / seen.sum(axis=0)[valid]
     if col.size == 0:
         return None
     ordered = np.sort(col)  # the median without np.median's overhead (a few columns)
@@ -68,7 +72,7 @@ def _band(e: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray] | No
     band = core.copy()
     band[1:] |= core[:-1]
     band[:-1] |= core[1:]
-    if valid.all():
+    if valid is None or valid.all():
         return core, band
     core_all, band_all = np.zeros(len(valid), bool), np.zeros(len(valid), bool)
     core_all[valid], band_all[valid] = core, band
