@@ -37,6 +37,12 @@ def warp_about(img, A, centre, shift):
     return cv2.warpAffine(img, M, (W, H), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
 
 
+def box_corners(box) -> np.ndarray:
+    """(4, 2) float corners of an x, y, w, h box: top-left, top-right, bottom-right, bottom-left."""
+    x, y, w, h = box
+    return np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+
+
 def tracker(params=None):
     lut = identity_lut()
     t = TemplateTracker(lut.camera, params or TrackerParams(predict=False))
@@ -542,6 +548,16 @@ def test_a_walker_leaving_the_centre_is_not_claimed_before_the_centre_is_seen(tm
     assert all(r is not None and r <= 0.1 for r in s.recovery_s)
 
 
+def _started_still():
+    """The creeping-occluder tests' start: the scene, a tracker started on a 40 px box,
+    the box, its template and the corners the box should keep (the target stays put)."""
+    img = scene()
+    t, lut = tracker()
+    box = (130, 80, 40, 40)
+    t.start(img, lut, box)
+    return img, t, box, t.T.copy(), box_corners(box)
+
+
 def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     """A pole slides in over the template's left side, 2 px a frame, while the target
     stays put. Its first columns raise the residual only a little, and the plain fit
@@ -549,13 +565,7 @@ def test_a_pole_creeping_over_one_side_does_not_pull_the_box():
     own, so the box stays within a third of a pixel of the target until the pole reaches
     its centre (after a frame that passed for clean, within a pixel); nor does the pole
     get into the template."""
-    img = scene()
-    t, lut = tracker()
-    box = (130, 80, 40, 40)
-    t.start(img, lut, box)
-    T = t.T.copy()
-    x, y, w, h = box
-    expected = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+    img, t, box, T, expected = _started_still()
     around = t._around_occluder
     fits = []  # the fits about a band that were made
 
@@ -639,13 +649,7 @@ def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
     covers up to a third of it (it was pulled 2.8 px and lost), and the crate does not
     get into the template. Its band's edge over the designated centre's row hides the
     centre."""
-    img = scene()
-    t, lut = tracker()
-    box = (130, 80, 40, 40)
-    t.start(img, lut, box)
-    T = t.T.copy()
-    x, y, w, h = box
-    expected = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], dtype=float)
+    img, t, box, T, expected = _started_still()
     rng = np.random.default_rng(0)
     grain = cv2.GaussianBlur(rng.uniform(0, 255, img.shape).astype(np.float32), (0, 0), 1.5)
     grain = np.clip((grain - grain.mean()) * 4 + 128, 0, 255).astype(np.uint8)
@@ -668,7 +672,7 @@ def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
         covered, over_centre, share = t2._occluder(*t2._roi(crate(top), pad=2))
         rows = covered.reshape(ny, nx).all(axis=1)
         # within the crate (and its edges: a blurred row, the band's own), to the last rows
-        assert rows[-5:].all() and not rows[: top - y - 2].any(), top
+        assert rows[-5:].all() and not rows[: top - box[1] - 2].any(), top
         assert over_centre == hidden and share <= 0.5, top
 
 
@@ -701,9 +705,7 @@ def _grown_and_drifted():
         st = t.update(warp_about(img, np.eye(2) * s, c, np.zeros(2)), 1.0 + k)
     assert st.status == TRACKING and t.recuts >= 1
     t.D = t.D @ np.diag([1.08, 0.95])
-    x, y, w, h = box
-    expected = (np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]]) - c) * 1.6 + c
-    return img, t, c, expected
+    return img, t, c, (box_corners(box) - c) * 1.6 + c
 
 
 def test_the_drift_correction_leaves_out_a_pole_across_the_box():
