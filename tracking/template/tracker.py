@@ -1098,12 +1098,7 @@ class TemplateTracker:
             # over the samples the view holds, when they are most of the box
             xs, ys = self._grid()
             at = apply_homography(H, np.column_stack([xs.reshape(-1), ys.reshape(-1)]))
-            seen = (
-                (at[:, 0] >= 0)
-                & (at[:, 1] >= 0)
-                & (at[:, 0] <= view.width - 1)
-                & (at[:, 1] <= view.height - 1)
-            )
+            seen = view.contains(at)
             if seen.mean() < DRIFT_MIN_SEEN:
                 return
             seen = None if seen.all() else seen  # (only the padding reached out)
