@@ -497,6 +497,25 @@ def test_a_template_cut_from_a_noisy_frame_is_averaged_over_the_next_clean_fixes
     assert clean._T_frames == 1
 
 
+@pytest.mark.parametrize("seed", [5, 7])
+def test_a_match_under_rho_min_that_the_noise_explains_is_kept(seed):
+    """Noise that rises to 55 grey levels (a gain turned up) pulls the search's peak under
+    rho_min while the fit stays as good as the last second's clean fixes: the target is
+    still held. Something else under the same noise is still a loss."""
+    img = scene().astype(np.float64)
+    rng = np.random.default_rng(seed)
+
+    def noisy(im, sigma):
+        return np.clip(im + rng.normal(0.0, sigma, im.shape), 0, 255).astype(np.uint8)
+
+    t, lut = tracker()
+    t.start(noisy(img, 10), lut, (130, 80, 40, 40))
+    status = [t.update(noisy(img, min(55, 10 + 2 * i)), i / 15).status for i in range(1, 90)]
+    assert sum(s != TRACKING for s in status) <= 2
+    other = cv2.flip(img, -1)  # the scene turned over: no poster where the target was
+    assert all(t.update(noisy(other, 55), (90 + i) / 15).status != TRACKING for i in range(3))
+
+
 def test_a_warp_carried_toward_the_views_edge_keeps_its_size_in_angles():
     """A view magnifies toward its edges (1 / cos^2 across, 1 / cos up, at the horizon):
     a warp moved there, as a coasting guess moves it, grows by as much."""

@@ -74,6 +74,7 @@ from tracking.template.warp import (
     normalised_error,
     peak,
     sample_affine,
+    shape_step,
     turned,
 )
 from tracking.template.wide_search import WideSearch
@@ -123,6 +124,10 @@ RESHAPE_MAX_RESIDUAL = 0.3
 # sizes the search after a loss, and its patch is no template
 CLEAN_RATIO = 2.0
 CLEAN_MARGIN = 0.05
+# a match under rho_min is kept within this of the correlation that the last second's
+# clean residual r caps a true match at (see _noisy_match); under rho_min only where r is
+# over 0.1 (noisy frames: AVERAGE_MIN_RESIDUAL), so clean scenes keep rho_min as it is
+NOISE_RHO_MARGIN = 0.15
 # a template reaching this far off its view's axis (deg, at its farthest corner; a bank
 # view's half field is 40 deg) is moved to the bank view nearest it: a pinhole view
 # magnifies toward its edges, and bends a large template there beyond an affine warp
@@ -437,8 +442,9 @@ class TemplateTracker:
             # half behind what hid it
             if residual <= max(REACQUIRE_MAX_RESIDUAL, self._loss_bar):
                 rho = max(rho, 1.0 - 0.5 * residual)
+        bar = self._clean_bar(stamp_s)  # once a frame: a clean fix's residual at most
         ok = (
-            rho >= p.min_correlation
+            (rho >= p.min_correlation or self._noisy_match(rho, residual, bar))
             and residual <= p.max_residual
             and not rising
             and self._sane(residual, A_searched, A_pre)
@@ -446,7 +452,6 @@ class TemplateTracker:
         occluded = False
         rise_residual = None
         hidden_centre = False  # matched where the target is, its centre behind something
-        bar = self._clean_bar(stamp_s)  # once a frame: a clean fix's residual at most
         if (
             ok
             and trust is None
@@ -737,6 +742,17 @@ class TemplateTracker:
             return math.inf
         return CLEAN_RATIO * statistics.median(r for _, r in recent) + CLEAN_MARGIN
 
+    def _noisy_match(self, rho: float, residual: float, bar: float) -> bool:
+        """A match under rho_min that the image's noise explains: the clean fixes of the
+        last second had residual r (median), which caps a true match's correlation near
+        1 - r / 2 (unit-variance patches: SSD = 2 - 2 rho); a match within the clean bar
+        and within NOISE_RHO_MARGIN of that cap is the target in a noisy frame (noise
+        turned up by a camera's gain lowers the search's peak, not the fit's place)."""
+        if not math.isfinite(bar) or residual > bar:
+            return False
+        r = (bar - CLEAN_MARGIN) / CLEAN_RATIO
+        return rho >= 1.0 - 0.5 * r - NOISE_RHO_MARGIN
+
     def _is_clean(self, residual: float, stamp_s: float, bar: float) -> bool:
         """Whether this fix is clean (within bar, this frame's _clean_bar); a clean one's
         residual is kept."""
@@ -994,9 +1010,7 @@ class TemplateTracker:
             return False
         if self._aspect_change() > math.log(MAX_ASPECT):
             return False  # a box collapsed (onto a pole's edge, say)
-        step = min(
-            float(np.linalg.norm(np.linalg.solve(A, self.A) - np.eye(2))) for A in (A_from, *more)
-        )
+        step = min(shape_step(A, self.A) for A in (A_from, *more))
         if step > MAX_SHAPE_STEP and residual > BIG_STEP_MAX_RESIDUAL:
             return False
         x, y = self.b.tolist()

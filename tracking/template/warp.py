@@ -38,6 +38,17 @@ def compose_inverse(A: np.ndarray, b: np.ndarray, dp: np.ndarray):
     )
 
 
+def shape_step(A_from: np.ndarray, A_to: np.ndarray) -> float:
+    """|A_from^-1 A_to - I| (Frobenius): how far A_to reshapes A_from (2 x 2), in closed
+    form on floats (the per-frame path)."""
+    (a, b), (c, d) = A_from.tolist()
+    (p, q), (r, s) = A_to.tolist()
+    det = a * d - b * c
+    m00, m01 = (d * p - b * r) / det - 1.0, (d * q - b * s) / det
+    m10, m11 = (a * r - c * p) / det, (a * s - c * q) / det - 1.0
+    return math.sqrt(m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11)
+
+
 def turned(A: np.ndarray, turn_rad: float) -> np.ndarray:
     """The 2 x 2 warp A turned by turn_rad in the view (counter-clockwise on screen axes)."""
     c, s = math.cos(turn_rad), math.sin(turn_rad)
