@@ -58,6 +58,7 @@ TUNE = [
     "quad_pole_rocket",
     "s_curve_coffee",
     "s_curve_astronaut",
+    "noise_gain_chelsea",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
