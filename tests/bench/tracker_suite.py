@@ -59,6 +59,8 @@ TUNE = [
     "s_curve_coffee",
     "s_curve_astronaut",
     "noise_gain_chelsea",
+    "quad_head_on_chelsea",
+    "quad_close_coffee",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
