@@ -61,6 +61,7 @@ TUNE = [
     "noise_gain_chelsea",
     "quad_head_on_chelsea",
     "quad_close_coffee",
+    "blur_weave_rocket",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
