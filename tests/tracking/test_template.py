@@ -12,7 +12,7 @@ from tracking.cameras import PinholeCamera
 from tracking.kalman import DirectionFilter
 from tracking.template import RECOVERING, TRACKING, WIDE_SEARCH, TemplateTracker, TrackerParams
 from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
-from tracking.template.warp import affine_shape
+from tracking.template.warp import affine_shape, shape_step
 from tracking.views import ViewLUT, VirtualView
 
 W, H = 300, 200
@@ -114,6 +114,17 @@ def test_affine_shape_decomposition():
     R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
     rot, sx, sy, k = affine_shape(R @ np.array([[1.2, 0.1 * 0.8], [0.0, 0.8]]))
     assert (rot, sx, sy, k) == pytest.approx((0.3, 1.2, 0.8, 0.1))
+
+
+def test_shape_step_is_how_far_one_warp_reshapes_another():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        A, B = rng.normal(size=(2, 2)) + 2 * np.eye(2), rng.normal(size=(2, 2))
+        expected = np.linalg.norm(np.linalg.solve(A, B) - np.eye(2))
+        assert shape_step(A, B) == pytest.approx(expected, rel=1e-12)
+    assert shape_step(np.diag([2.0, 3.0]), np.diag([2.0, 3.0]) * 1.1) == pytest.approx(
+        0.1 * math.sqrt(2)
+    )
 
 
 def test_blooming_restored_along_the_right_curve():
