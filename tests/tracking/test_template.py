@@ -527,6 +527,24 @@ def test_a_match_under_rho_min_that_the_noise_explains_is_kept(seed):
     assert all(t.update(noisy(other, 55), (90 + i) / 15).status != TRACKING for i in range(3))
 
 
+def test_the_noise_rule_only_lowers_rho_min_where_the_clean_fixes_are_noisy():
+    """With the last second's clean fixes at r, a match under rho_min is kept only within
+    the clean bar and within 0.15 of 1 - r / 2, only on five fixes or more, and never in
+    a clean scene (r = 0.04: the bound is over rho_min)."""
+    t, lut = tracker()
+    t.start(scene(), lut, (130, 80, 40, 40))
+
+    def keeps(r, rho, residual, fixes=8):
+        t._residuals = [(1.0 + 0.05 * i, r) for i in range(fixes)]
+        return t._noisy_match(rho, residual, t._clean_bar(1.0 + 0.05 * fixes))
+
+    assert keeps(0.3, 0.72, 0.4)  # bound 0.70, bar 0.65
+    assert not keeps(0.3, 0.68, 0.4)  # under the bound
+    assert not keeps(0.3, 0.75, 0.7)  # over the bar
+    assert not keeps(0.3, 0.72, 0.4, fixes=4)  # too few fixes to measure the noise
+    assert not keeps(0.04, 0.79, 0.1)  # a clean scene: bound 0.83
+
+
 def test_a_warp_carried_toward_the_views_edge_keeps_its_size_in_angles():
     """A view magnifies toward its edges (1 / cos^2 across, 1 / cos up, at the horizon):
     a warp moved there, as a coasting guess moves it, grows by as much."""

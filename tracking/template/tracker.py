@@ -128,6 +128,7 @@ CLEAN_MARGIN = 0.05
 # clean residual r caps a true match at (see _noisy_match); under rho_min only where r is
 # over 0.1 (noisy frames: AVERAGE_MIN_RESIDUAL), so clean scenes keep rho_min as it is
 NOISE_RHO_MARGIN = 0.15
+NOISE_MIN_FIXES = 5  # ... measured on this many of the last second's clean fixes at least
 # a template reaching this far off its view's axis (deg, at its farthest corner; a bank
 # view's half field is 40 deg) is moved to the bank view nearest it: a pinhole view
 # magnifies toward its edges, and bends a large template there beyond an affine warp
@@ -747,8 +748,10 @@ class TemplateTracker:
         last second had residual r (median), which caps a true match's correlation near
         1 - r / 2 (unit-variance patches: SSD = 2 - 2 rho); a match within the clean bar
         and within NOISE_RHO_MARGIN of that cap is the target in a noisy frame (noise
-        turned up by a camera's gain lowers the search's peak, not the fit's place)."""
-        if not math.isfinite(bar) or residual > bar:
+        turned up by a camera's gain lowers the search's peak, not the fit's place). Only
+        on NOISE_MIN_FIXES clean fixes or more: the first after a re-lock (kept as clean,
+        there being no bar then) is no measure of the noise."""
+        if not math.isfinite(bar) or residual > bar or len(self._residuals) < NOISE_MIN_FIXES:
             return False
         r = (bar - CLEAN_MARGIN) / CLEAN_RATIO
         return rho >= 1.0 - 0.5 * r - NOISE_RHO_MARGIN
