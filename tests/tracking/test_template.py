@@ -12,6 +12,7 @@ from tracking.cameras import PinholeCamera
 from tracking.kalman import DirectionFilter
 from tracking.template import RECOVERING, TRACKING, WIDE_SEARCH, TemplateTracker, TrackerParams
 from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
+from tracking.template.noise import noise_share
 from tracking.template.warp import affine_shape, shape_step
 from tracking.views import ViewLUT, VirtualView
 
@@ -508,41 +509,109 @@ def test_a_template_cut_from_a_noisy_frame_is_averaged_over_the_next_clean_fixes
     assert clean._T_frames == 1
 
 
-@pytest.mark.parametrize("seed", [5, 7])
+def _noisy(rng, im: np.ndarray, sigma: float, gain: float = 1.0) -> np.ndarray:
+    """A camera's frame of im: its gain, then noise of sigma grey levels, in 8 bits."""
+    return np.clip(im * gain + rng.normal(0.0, sigma, im.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
 def test_a_match_under_rho_min_that_the_noise_explains_is_kept(seed):
-    """Noise that rises to 55 grey levels (a gain turned up) pulls the search's peak under
-    rho_min while the fit stays as good as the last second's clean fixes: the target is
-    still held. Something else under the same noise is still a loss."""
+    """Noise that rises to 55 grey levels (a gain turned up), faster than a second's clean
+    fixes can follow, pulls the search's peak under rho_min while the fit stays as good
+    as the noise allows: the target is still held, the rule following the window's
+    measured noise. Something else under the same noise is still a loss. (Seed 6 lost
+    50 of 89 frames with the rule on the last second's fixes alone.)"""
     img = scene().astype(np.float64)
     rng = np.random.default_rng(seed)
-
-    def noisy(im, sigma):
-        return np.clip(im + rng.normal(0.0, sigma, im.shape), 0, 255).astype(np.uint8)
-
     t, lut = tracker()
-    t.start(noisy(img, 10), lut, (130, 80, 40, 40))
-    status = [t.update(noisy(img, min(55, 10 + 2 * i)), i / 15).status for i in range(1, 90)]
+    t.start(_noisy(rng, img, 10), lut, (130, 80, 40, 40))
+    status = [t.update(_noisy(rng, img, min(55, 10 + 2 * i)), i / 15).status for i in range(1, 90)]
     assert sum(s != TRACKING for s in status) <= 2
     other = cv2.flip(img, -1)  # the scene turned over: no poster where the target was
-    assert all(t.update(noisy(other, 55), (90 + i) / 15).status != TRACKING for i in range(3))
+    assert all(t.update(_noisy(rng, other, 55), (90 + i) / 15).status != TRACKING for i in range(8))
+
+
+@pytest.mark.parametrize(("sigma", "gain"), [(55.0, 1.0), (12.0, 0.2)])
+def test_the_target_is_found_again_in_the_noise_it_was_lost_in(sigma, gain):
+    """Noise of 55 grey levels, or a gain fallen to 0.2 under noise of 12 (the same loss
+    of signal to noise by the other road): the target, hidden behind a wall for ten
+    frames, is not claimed while hidden and is held again within two frames of showing,
+    though no peak there reaches rho_min. The noise measured before the loss stands for
+    the re-lock and the frames that confirm it. Before, the re-lock waited on a peak that
+    the noise kept under rho_min (a gain fallen to 0.2: every frame after the wall lost,
+    on most seeds)."""
+    img = scene().astype(np.float64)
+    brick = cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE)
+    hidden = img.copy()
+    hidden[70:130, 120:180] = cv2.resize(brick, (W, H)).astype(np.float64)[70:130, 120:180]
+    rng = np.random.default_rng(2)
+    t, lut = tracker()
+    t.start(_noisy(rng, img, 10), lut, (130, 80, 40, 40))
+    for i in range(1, 60):  # the noise or the gain changes over four seconds
+        k = min(1.0, i / 45)
+        seen = _noisy(rng, img, 10 + (sigma - 10) * k, 1 + (gain - 1) * k)
+        assert t.update(seen, i / 15).status == TRACKING
+    for i in range(60, 70):
+        assert t.update(_noisy(rng, hidden, sigma, gain), i / 15).status != TRACKING
+    back = [t.update(_noisy(rng, img, sigma, gain), i / 15).status for i in range(70, 100)]
+    assert TRACKING in back[:2]  # (a recovery frame searches turned, or sized as it was)
+    assert sum(s != TRACKING for s in back) <= 2
 
 
 def test_the_noise_rule_only_lowers_rho_min_where_the_clean_fixes_are_noisy():
     """With the last second's clean fixes at r, a match under rho_min is kept only within
-    the clean bar and within 0.15 of 1 - r / 2, only on five fixes or more, and never in
-    a clean scene (r = 0.04: the bound is over rho_min)."""
+    the clean bar and within 0.15 of 1 - r / 2, never in a clean scene (r = 0.04: the
+    bound is over rho_min), and only on noise measured on five fixes or more: with fewer,
+    on what was last so measured, or not at all."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
 
     def keeps(r, rho, residual, fixes=8):
-        t._residuals = [(1.0 + 0.05 * i, r) for i in range(fixes)]
+        t._residuals = [(1.0 + 0.05 * i, r, math.nan) for i in range(fixes)]
         return t._noisy_match(rho, residual, t._clean_bar(1.0 + 0.05 * fixes))
 
+    assert not keeps(0.3, 0.72, 0.4, fixes=4)  # too few fixes, and none measured before
     assert keeps(0.3, 0.72, 0.4)  # bound 0.70, bar 0.65
     assert not keeps(0.3, 0.68, 0.4)  # under the bound
     assert not keeps(0.3, 0.75, 0.7)  # over the bar
-    assert not keeps(0.3, 0.72, 0.4, fixes=4)  # too few fixes to measure the noise
+    assert keeps(0.3, 0.72, 0.4, fixes=4)  # too few: the noise measured before stands
     assert not keeps(0.04, 0.79, 0.1)  # a clean scene: bound 0.83
+
+
+def test_the_noise_rule_follows_the_windows_noise_share():
+    """Fixes at r = 0.3 in a window whose noise share (noise.py) was s: in a window twice
+    as noisy, r counts as 0.6 (bound 0.55, bar 1.25); in one under half as noisy, which
+    the noise does not explain, nothing under rho_min is kept."""
+    t, lut = tracker()
+    t.start(scene(), lut, (130, 80, 40, 40))
+
+    def keeps(rho, residual, share):
+        t._residuals = [(1.0 + 0.05 * i, 0.3, 0.2) for i in range(8)]
+        bar = t._clean_bar(1.4)
+        t._frame_noise = share  # this frame's window, as measured
+        return t._noisy_match(rho, residual, bar)
+
+    assert keeps(0.72, 0.4, 0.2)  # as noisy as the fixes: as before
+    assert not keeps(0.6, 0.9, 0.2)
+    assert keeps(0.6, 0.9, 0.4)  # twice as noisy
+    assert not keeps(0.5, 0.9, 0.4)  # under its bound
+    assert not keeps(0.72, 0.4, 0.09)  # far quieter: not the noise
+
+
+def test_noise_share_measures_the_pixel_noise_under_the_image():
+    """Noise of 5 to 40 grey levels on a smooth ramp is measured to 5 %, and its share is
+    the noise over the whole variance; a photograph's own fine detail counts for a little
+    (under 5 % of its variance); a flat image is all noise; too small an image is refused."""
+    rng = np.random.default_rng(0)
+    ramp = np.tile(np.linspace(40.0, 200.0, 160), (120, 1))
+    for sigma in (5.0, 20.0, 40.0):
+        img = ramp + rng.normal(0.0, sigma, ramp.shape)
+        share = noise_share(img.astype(np.float32))
+        assert share * img.var() == pytest.approx(sigma**2, rel=0.1)  # (variance: 2 x 5 %)
+    assert noise_share(scene()) < 0.05
+    assert noise_share(np.full((20, 20), 90, np.uint8)) == 1.0
+    with pytest.raises(ValueError):
+        noise_share(np.zeros((2, 40), np.float32))
 
 
 def test_a_warp_carried_toward_the_views_edge_keeps_its_size_in_angles():

@@ -61,6 +61,7 @@ from tracking.template.blooming import (
     suppress_blooming,
 )
 from tracking.template.drift import FirstTemplate, modest
+from tracking.template.noise import noise_share
 from tracking.template.occluder import MAX_OCCLUDED, occluder_mask
 from tracking.template.warp import (
     affine_shape,
@@ -129,6 +130,7 @@ CLEAN_MARGIN = 0.05
 # over 0.1 (noisy frames: AVERAGE_MIN_RESIDUAL), so clean scenes keep rho_min as it is
 NOISE_RHO_MARGIN = 0.15
 NOISE_MIN_FIXES = 5  # ... measured on this many of the last second's clean fixes at least
+NOISE_MIN_RATIO = 0.5  # ... and not in a window of under this part of their noise share
 # a template reaching this far off its view's axis (deg, at its farthest corner; a bank
 # view's half field is 40 deg) is moved to the bank view nearest it: a pinhole view
 # magnifies toward its edges, and bends a large template there beyond an affine warp
@@ -271,12 +273,18 @@ class TemplateTracker:
         self._coast = (0.0, 0.0, 0.0)  # az, el rates (rad/s) at the last loss, its stamp (s)
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
-        self._residuals: list[tuple[float, float]] = []  # (stamp, residual) of clean fixes
+        # (stamp, residual, the window's noise share: noise.py) of the clean fixes
+        self._residuals: list[tuple[float, float, float]] = []
+        self._raw: np.ndarray | None = None  # this frame's window, unfiltered
+        self._frame_noise: float | None = None  # its noise share (noise.py), once measured
+        self._bar_noise = math.nan  # the median over the clean fixes that made the bar
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
         w, h = self._box_angles()
         self._first_log_aspect = math.log(w / h)
         self._last_bar = math.inf  # the last clean bar there was (none yet: any)
         self._loss_bar = math.inf  # ... when the target was last lost
+        # the last bar made of NOISE_MIN_FIXES clean fixes or more, and their noise
+        self._noise_ref = (math.inf, math.nan)
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -305,7 +313,7 @@ class TemplateTracker:
         frame of high gain would outweigh the others)."""
         if self._T_frames >= AVERAGE_FRAMES:
             return
-        recent = [r for _, r in self._residuals]
+        recent = [r for _, r, _ in self._residuals]
         if not recent or statistics.median(recent) < AVERAGE_MIN_RESIDUAL:
             # frames this clean gain nothing, and every patch added carries its alignment's
             # error into the template (a turn's blur biases it the turn's way)
@@ -420,6 +428,7 @@ class TemplateTracker:
         image = self._debloomed(image, bands, rect)
         raw, origin = self._roi_rect(image, rect)
         roi = lowpass(raw, scale)
+        self._raw, self._frame_noise = raw, None
         trust = self._trust(rect)
         t1 = time.perf_counter()
         avoid = self._lookalike_pixels() if self.status != TRACKING else []
@@ -741,20 +750,44 @@ class TemplateTracker:
             recent.pop(0)
         if not recent:
             return math.inf
-        return CLEAN_RATIO * statistics.median(r for _, r in recent) + CLEAN_MARGIN
+        bar = CLEAN_RATIO * statistics.median(r for _, r, _ in recent) + CLEAN_MARGIN
+        measured = [v for _, _, v in recent if not math.isnan(v)]
+        self._bar_noise = statistics.median(measured) if measured else math.nan
+        if len(recent) >= NOISE_MIN_FIXES:
+            self._noise_ref = (bar, self._bar_noise)
+        return bar
 
     def _noisy_match(self, rho: float, residual: float, bar: float) -> bool:
-        """A match under rho_min that the image's noise explains: the clean fixes of the
-        last second had residual r (median), which caps a true match's correlation near
-        1 - r / 2 (unit-variance patches: SSD = 2 - 2 rho); a match within the clean bar
-        and within NOISE_RHO_MARGIN of that cap is the target in a noisy frame (noise
-        turned up by a camera's gain lowers the search's peak, not the fit's place). Only
-        on NOISE_MIN_FIXES clean fixes or more: the first after a re-lock (kept as clean,
-        there being no bar then) is no measure of the noise."""
-        if not math.isfinite(bar) or residual > bar or len(self._residuals) < NOISE_MIN_FIXES:
+        """A match under rho_min that the image's noise explains. Clean fixes of residual
+        r (the median of the last second's) cap a true match's correlation near 1 - r / 2
+        (unit-variance patches: SSD = 2 - 2 rho); a match within the clean bar and within
+        NOISE_RHO_MARGIN of that cap is the target in a noisy frame (noise turned up by a
+        camera's gain lowers the search's peak, not the fit's place). Where the window is
+        noisier now than it was in those fixes (noise.py), r grows with the noise's
+        variance, as the residual of a noise-dominated fit does: a gain rising faster than
+        a second's fixes can follow. The noise is measured on NOISE_MIN_FIXES clean fixes or
+        more; with fewer (recovering, or the frames that confirm a re-lock, whose own
+        residual is kept as clean with no bar) it is the last so measured: a camera's
+        noise outlasts a loss, and a re-lock in it must not wait for a peak that the noise
+        keeps under rho_min."""
+        ref = (bar, self._bar_noise)
+        if len(self._residuals) < NOISE_MIN_FIXES or not math.isfinite(bar):
+            ref = self._noise_ref
+        bar, noise = ref
+        if not math.isfinite(bar):
             return False
-        r = (bar - CLEAN_MARGIN) / CLEAN_RATIO
-        return rho >= 1.0 - 0.5 * r - NOISE_RHO_MARGIN
+        louder = 1.0 if math.isnan(noise) else self._noise_now() / max(noise, 1e-6)
+        if louder < NOISE_MIN_RATIO:
+            return False  # a window far quieter than the fixes': its poor match is not noise
+        r = (bar - CLEAN_MARGIN) / CLEAN_RATIO * max(1.0, louder)
+        within_bar = residual <= CLEAN_RATIO * r + CLEAN_MARGIN
+        return within_bar and rho >= 1.0 - 0.5 * r - NOISE_RHO_MARGIN
+
+    def _noise_now(self) -> float:
+        """This frame's window's noise share (noise.py), measured once, when asked."""
+        if self._frame_noise is None:
+            self._frame_noise = noise_share(self._raw)
+        return self._frame_noise
 
     def _is_clean(self, residual: float, stamp_s: float, bar: float) -> bool:
         """Whether this fix is clean (within bar, this frame's _clean_bar); a clean one's
@@ -763,7 +796,9 @@ class TemplateTracker:
             self._last_bar = bar
         if residual > bar:
             return False
-        self._residuals.append((stamp_s, residual))
+        # (a fix this clean measures no noise worth having: the time is saved)
+        noise = self._noise_now() if residual >= AVERAGE_MIN_RESIDUAL else math.nan
+        self._residuals.append((stamp_s, residual, noise))
         return True
 
     def _note_size(self, stamp_s: float) -> None:
