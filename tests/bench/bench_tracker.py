@@ -121,17 +121,19 @@ def main() -> int:
     # wide search: knock the track away and time the 360 deg sweep
     t = TemplateTracker(seq.camera, TrackerParams(), bank)
     t.start(imgs[0][0], lut, seq.init.box, imgs[0][1])
-    t.status = WIDE_SEARCH
-    t._wide = None
-    t0 = time.perf_counter()
-    t._wide_search(imgs[1][0], imgs[1][1], None, t0)  # the first sweep builds the tables
-    first = time.perf_counter() - t0
-    # the sweep's sector tables (tracking/template/wide_search.py), built once and kept
-    # while a wide search goes on: a sweep that finds the target drops them, so the
-    # later sweeps are timed on tables made outside the timing
+    # the first sweep builds each sector's tables the first time it searches it
+    # (tracking/template/wide_search.py): its SWEEP_FRAMES frames, one table set
     tables = t._new_wide_search(imgs[1][1])
+    first = []
+    for img, ts in imgs[1 : 1 + SWEEP_FRAMES]:
+        t.status, t._wide = WIDE_SEARCH, tables
+        t0 = time.perf_counter()
+        t._wide_search(img, ts, None, t0)
+        first.append(time.perf_counter() - t0)
+    # later sweeps, on the tables made: a sweep that finds the target drops them, so
+    # they are put back each frame
     sweeps = []
-    for img, ts in imgs[2:12]:
+    for img, ts in imgs[1 + SWEEP_FRAMES : 11 + SWEEP_FRAMES]:
         t.status, t._wide = WIDE_SEARCH, tables
         t0 = time.perf_counter()
         t._wide_search(img, ts, None, t0)
@@ -139,11 +141,12 @@ def main() -> int:
     k = int(round(360 / t.params.wide_sector_deg))
     per_frame = 1 + math.ceil((k - 1) / SWEEP_FRAMES)  # the start's sector and a third
     frame_ms = statistics.median(sweeps) * 1000
+    built = ", ".join(f"{x * 1000:.1f}" for x in first)
     print(
-        f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; first frame (builds "
-        f"tables) {first * 1000:.1f} ms; later frames {frame_ms:.1f} ms ({per_frame} sectors"
-        f" each; the whole sweep in {SWEEP_FRAMES} frames, {SWEEP_FRAMES * frame_ms:.1f} ms)"
-        f" (the paper: ~100 ms per 20 deg; goal <= 30 ms)"
+        f"\nWide search: {k} sectors of {t.params.wide_sector_deg:.0f} deg; the first sweep's "
+        f"frames (each building its sectors' tables) {built} ms; later frames {frame_ms:.1f} ms "
+        f"({per_frame} sectors each; the whole sweep in {SWEEP_FRAMES} frames, "
+        f"{SWEEP_FRAMES * frame_ms:.1f} ms) (the paper: ~100 ms per 20 deg; goal <= 30 ms)"
     )
     return 0
 

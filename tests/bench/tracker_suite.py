@@ -62,6 +62,8 @@ TUNE = [
     "quad_head_on_chelsea",
     "quad_close_coffee",
     "blur_weave_rocket",
+    "pole_turn_astronaut",
+    "pole_turn_wide_astronaut",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -10,7 +10,7 @@ from drivers.sim.record import record
 from tracking.evaluate import run_tracker, score_rows
 from tracking.evaluation.sequence import load_sequence
 
-CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
+CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lock at most])
     "smooth_approach": (4.0, 0.9),
     "long_approach": (6.0, 0.8),
     "rough_terrain": (8.0, 0.8),
@@ -23,15 +23,22 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least)
     "occlusion_approach": (7.0, 0.9),
     "twin_approach": (7.0, 0.9),
     "twin_long_occlusion": (8.0, 0.85),  # hidden for over 2 s: the wide search runs
+    # a turn begun behind a pillar carries the target 20 deg past the recovery's reach:
+    # the sweep while recovering finds it
+    "pole_turn_astronaut": (6.0, 0.85),
+    # the camera poster comes out from behind a pole 15 deg from the held prediction,
+    # its centre still hidden for 4 frames: the sweep while recovering must not take it
+    # at a poorer fit than the recovery would (it did, at 0.34: false lock 0.093)
+    "pole_weave_camera": (12.5, 0.8, 0.02),
 }
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_scenario_end_to_end(name, tmp_path):
-    seconds, bar = CASES[name]
+    seconds, bar, false_lock_bar = (*CASES[name], 0.1)[:3]
     seq = load_sequence(record(name, tmp_path / name, duration_s=seconds, progress=False))
     s = score_rows(seq, run_tracker(seq))
     assert s.success_at_1_5 >= bar, (name, s)
     if s.false_lock is not None:
-        assert s.false_lock <= 0.1, (name, s.false_lock)
+        assert s.false_lock <= false_lock_bar, (name, s.false_lock)
         assert all(r is not None and r <= 1.0 for r in s.recovery_s), s.recovery_s

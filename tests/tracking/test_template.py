@@ -9,6 +9,7 @@ import pytest
 
 from drivers.sim.world import TEXTURE_DIR
 from tracking.cameras import PinholeCamera
+from tracking.frames import wrap_angle_rad
 from tracking.kalman import DirectionFilter
 from tracking.template import RECOVERING, TRACKING, WIDE_SEARCH, TemplateTracker, TrackerParams
 from tracking.template.blooming import Band, find_bloomed_columns, suppress_blooming
@@ -218,7 +219,10 @@ def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
     assert s.success_at_1_5 >= 0.95
 
 
-def test_wide_search_finds_the_target_after_a_jump(tmp_path):
+def test_the_target_is_found_again_after_a_jump(tmp_path):
+    """Knocked round by 100 deg, the target is found again all around, by the sweep
+    that runs with the recovery once it has lasted RECOVERY_SWEEP_AFTER_S (the wide
+    search, with the vehicle stopped, would have waited for recover_for_s)."""
     from app.session.intents import Designate
     from app.session.session import Session
     from drivers import open_vehicle
@@ -233,7 +237,7 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
         seen = []
         for _ in range(60):
             seen.append(session.step().track.status)
-        assert RECOVERING in seen and WIDE_SEARCH in seen and seen[-1] == TRACKING
+        assert RECOVERING in seen and WIDE_SEARCH not in seen and seen[-1] == TRACKING
         centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
         az, el, _ = v.sim.direction_of(centre)
         t = session.modes["servo"].track
@@ -258,6 +262,46 @@ def test_the_wide_search_sweeps_a_third_of_the_sectors_a_frame():
         assert len(sectors) - 1 == math.ceil((len(w.sectors) - 1) / SWEEP_FRAMES)
         seen += sectors[1:]
     assert {id(s) for s in seen} == {id(s) for s in w.sectors[1:]}
+
+
+def test_the_wide_search_sweeps_the_sectors_nearest_its_start_first():
+    """The sectors go out from the start either way (0, +20, -20, +40, ...): a sweep's
+    first frame holds the +-60 deg that a turn while the target was hidden most likely
+    carried it into."""
+    from tracking.template.wide_search import WideSearch
+
+    lut = identity_lut()
+    w = WideSearch(lut.camera, lut.view, 0.3, 0.0, 1.0, (20, 20), 8, 20.0, 0.0)
+    offsets = [math.degrees(wrap_angle_rad(s.view.azimuth_rad - 0.3)) for s in w.sectors]
+    assert offsets[:7] == pytest.approx([0, 20, -20, 40, -40, 60, -60], abs=1e-6)
+    assert [abs(o) for o in offsets] == pytest.approx(sorted(abs(o) for o in offsets))
+    assert len(offsets) == 18 and max(offsets) == pytest.approx(180, abs=1e-6)
+
+
+def _far_jump(t, img, dx, dt=1 / 15, hidden_s=0.8):
+    """The target hidden (a brick wall over the scene) for hidden_s, then back dx view
+    pixels away (beyond the recovery search's reach); the statuses after it shows."""
+    wall = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+    n = round(hidden_s / dt)
+    hidden = [t.update(wall, (1 + i) * dt).status for i in range(n)]
+    assert TRACKING not in hidden
+    moved = np.roll(img, dx, axis=1)
+    return [t.update(moved, (1 + n + i) * dt) for i in range(10)]
+
+
+def test_a_target_carried_beyond_the_recoverys_reach_is_found_while_recovering():
+    """Hidden for 0.8 s while the vehicle turned (a turn begun behind a pole, which the
+    coasting guess, on the motion before, cannot know), the target shows again 80 px
+    (25 deg) off: the sweep, running with the recovery once it has lasted
+    RECOVERY_SWEEP_AFTER_S, finds it at once, long before the wide search would (2 s)."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    after = _far_jump(t, img, 80)
+    assert after[0].status == TRACKING
+    az, el = lut.view.pixel_to_direction_fast(230.0, 100.0)  # where it shows now
+    assert abs(after[0].azimuth_rad - az) < math.radians(0.3)
+    assert abs(after[0].elevation_rad - el) < math.radians(0.3)
 
 
 def test_ecc_aligner_recovers_the_same_warp():
@@ -531,8 +575,9 @@ def test_a_match_under_rho_min_that_the_noise_explains_is_kept(seed):
     assert all(t.update(_noisy(rng, other, 55), (90 + i) / 15).status != TRACKING for i in range(8))
 
 
+@pytest.mark.parametrize("seed", [3, 4])
 @pytest.mark.parametrize(("sigma", "gain"), [(55.0, 1.0), (12.0, 0.2)])
-def test_the_target_is_found_again_in_the_noise_it_was_lost_in(sigma, gain):
+def test_the_target_is_found_again_in_the_noise_it_was_lost_in(sigma, gain, seed):
     """Noise of 55 grey levels, or a gain fallen to 0.2 under noise of 12 (the same loss
     of signal to noise by the other road): the target, hidden behind a wall for ten
     frames, is not claimed while hidden and is held again within two frames of showing,
@@ -544,7 +589,7 @@ def test_the_target_is_found_again_in_the_noise_it_was_lost_in(sigma, gain):
     brick = cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE)
     hidden = img.copy()
     hidden[70:130, 120:180] = cv2.resize(brick, (W, H)).astype(np.float64)[70:130, 120:180]
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     t, lut = tracker()
     t.start(_noisy(rng, img, 10), lut, (130, 80, 40, 40))
     for i in range(1, 60):  # the noise or the gain changes over four seconds
@@ -558,16 +603,39 @@ def test_the_target_is_found_again_in_the_noise_it_was_lost_in(sigma, gain):
     assert sum(s != TRACKING for s in back) <= 2
 
 
+@pytest.mark.parametrize("wall_x", [130, 148])
+def test_a_target_behind_a_flat_wall_in_heavy_noise_is_not_claimed(wall_x):
+    """Noise at 55 grey levels, then a flat grey wall over the whole target (from x =
+    130) or over its centre (from 148): the rest of the poster beside it matches under
+    rho_min, and a flat wall in the search's window would look like noise to a measure
+    over the window; none of 20 frames is claimed (seeds 0-3). (A second reading found
+    15 of 20 claimed with the noise measured over the search's window, and the rule's
+    margin while tracking let the poster's other half through while recovering.)"""
+    img = scene().astype(np.float64)
+    wall = img.copy()
+    wall[:, wall_x:] = 128.0
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        t, lut = tracker()
+        t.start(_noisy(rng, img, 10), lut, (130, 80, 40, 40))
+        for i in range(1, 60):
+            t.update(_noisy(rng, img, min(55, 10 + 2 * i)), i / 15)
+        claimed = [t.update(_noisy(rng, wall, 55), (60 + i) / 15).status for i in range(20)]
+        assert TRACKING not in claimed, seed
+
+
 def test_the_noise_rule_only_lowers_rho_min_where_the_clean_fixes_are_noisy():
     """With the last second's clean fixes at r, a match under rho_min is kept only within
-    the clean bar and within 0.15 of 1 - r / 2, never in a clean scene (r = 0.04: the
-    bound is over rho_min), and only on noise measured on five fixes or more: with fewer,
-    on what was last so measured, or not at all."""
+    the clean bar and within 0.15 of 1 - r / 2 (0.08 while recovering: the search reaches
+    further), never in a clean scene (r = 0.04: the bound is over rho_min), and only on
+    noise measured on five fixes or more: with fewer, on what was last so measured, for
+    3 s, or not at all."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
 
-    def keeps(r, rho, residual, fixes=8):
+    def keeps(r, rho, residual, fixes=8, now=1.5):
         t._residuals = [(1.0 + 0.05 * i, r, math.nan) for i in range(fixes)]
+        t._now = now
         return t._noisy_match(rho, residual, t._clean_bar(1.0 + 0.05 * fixes))
 
     assert not keeps(0.3, 0.72, 0.4, fixes=4)  # too few fixes, and none measured before
@@ -575,26 +643,35 @@ def test_the_noise_rule_only_lowers_rho_min_where_the_clean_fixes_are_noisy():
     assert not keeps(0.3, 0.68, 0.4)  # under the bound
     assert not keeps(0.3, 0.75, 0.7)  # over the bar
     assert keeps(0.3, 0.72, 0.4, fixes=4)  # too few: the noise measured before stands
+    assert not keeps(0.3, 0.72, 0.4, fixes=4, now=4.5)  # ... for 3 s
     assert not keeps(0.04, 0.79, 0.1)  # a clean scene: bound 0.83
+    keeps(0.3, 0.9, 0.1)  # (the noise measured again)
+    t.status = RECOVERING  # (no fixes, no bar: the noise measured before, bound 0.77)
+    assert not t._noisy_match(0.72, 0.4, math.inf)
+    assert t._noisy_match(0.78, 0.4, math.inf)
 
 
-def test_the_noise_rule_follows_the_windows_noise_share():
-    """Fixes at r = 0.3 in a window whose noise share (noise.py) was s: in a window twice
-    as noisy, r counts as 0.6 (bound 0.55, bar 1.25); in one under half as noisy, which
-    the noise does not explain, nothing under rho_min is kept."""
+def test_the_noise_rule_follows_the_boxs_noise_share():
+    """Fixes at r = 0.3 in a box whose noise share (noise.py) was 0.2: in a box twice as
+    noisy, r counts as 0.6 (bound 0.55, bar 1.25); ten times as noisy, as 1.2 at most
+    (4 x), and the bound stops at 0.5; in a box under half as noisy, which the noise does
+    not explain, nothing under rho_min is kept."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
 
     def keeps(rho, residual, share):
         t._residuals = [(1.0 + 0.05 * i, 0.3, 0.2) for i in range(8)]
         bar = t._clean_bar(1.4)
-        t._frame_noise = share  # this frame's window, as measured
+        t._frame_noise = share  # this frame's box, as measured
         return t._noisy_match(rho, residual, bar)
 
     assert keeps(0.72, 0.4, 0.2)  # as noisy as the fixes: as before
     assert not keeps(0.6, 0.9, 0.2)
     assert keeps(0.6, 0.9, 0.4)  # twice as noisy
     assert not keeps(0.5, 0.9, 0.4)  # under its bound
+    assert keeps(0.52, 2.4, 2.0)  # ten times: r 1.2, bar 2.45
+    assert not keeps(0.52, 2.5, 2.0)
+    assert not keeps(0.48, 2.4, 2.0)  # under the floor
     assert not keeps(0.72, 0.4, 0.09)  # far quieter: not the noise
 
 

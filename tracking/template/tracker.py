@@ -129,8 +129,13 @@ CLEAN_MARGIN = 0.05
 # clean residual r caps a true match at (see _noisy_match); under rho_min only where r is
 # over 0.1 (noisy frames: AVERAGE_MIN_RESIDUAL), so clean scenes keep rho_min as it is
 NOISE_RHO_MARGIN = 0.15
+NOISE_RELOCK_MARGIN = 0.08  # ... while recovering
 NOISE_MIN_FIXES = 5  # ... measured on this many of the last second's clean fixes at least
-NOISE_MIN_RATIO = 0.5  # ... and not in a window of under this part of their noise share
+NOISE_MIN_RATIO = 0.5  # ... and not in a box of under this part of their noise share
+NOISE_MAX_LOUDER = 4.0  # ... and r grown for a noisier box by this factor at most
+NOISE_MIN_CORRELATION = 0.5  # ... and never under this
+NOISE_MIN_SHARE = 0.01  # the least noise share a reference is taken at (a clean scene's)
+NOISE_MEMORY_S = 3.0  # the noise measured before a loss stands this long
 # a template reaching this far off its view's axis (deg, at its farthest corner; a bank
 # view's half field is 40 deg) is moved to the bank view nearest it: a pinhole view
 # magnifies toward its edges, and bends a large template there beyond an affine warp
@@ -145,6 +150,8 @@ MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
 # while recovering, the aligned fit's correlation counts (beside the search's) only for a
 # fit this good, or as good as the clean fits were before the loss
 REACQUIRE_MAX_RESIDUAL = 0.3
+RECOVERY_SWEEP_AFTER_S = 0.5  # recovering this long, the wide search's sweep runs as well
+WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
@@ -266,6 +273,7 @@ class TemplateTracker:
         az, el = ray_to_direction(view.pixel_to_ray(self.b))
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: WideSearch | None = None
+        self._sweep_rho = 0.0  # the last sweep's best peak
         self._lookalikes: list[tuple[float, float, float]] = []  # d az, d el rad; seen at s
         self._since_scan = LOOKALIKE_EVERY  # scan on the first tracked frame
         self._now = stamp_s
@@ -275,7 +283,7 @@ class TemplateTracker:
         self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
         # (stamp, residual, the window's noise share: noise.py) of the clean fixes
         self._residuals: list[tuple[float, float, float]] = []
-        self._raw: np.ndarray | None = None  # this frame's window, unfiltered
+        self._image: np.ndarray | None = None  # this frame's camera image (debloomed)
         self._frame_noise: float | None = None  # its noise share (noise.py), once measured
         self._bar_noise = math.nan  # the median over the clean fixes that made the bar
         self._clean = (stamp_s, self._log_size())  # the last clean fix: stamp, log size
@@ -284,7 +292,7 @@ class TemplateTracker:
         self._last_bar = math.inf  # the last clean bar there was (none yet: any)
         self._loss_bar = math.inf  # ... when the target was last lost
         # the last bar made of NOISE_MIN_FIXES clean fixes or more, and their noise
-        self._noise_ref = (math.inf, math.nan)
+        self._noise_ref = (math.inf, math.nan, -math.inf)  # (when measured, s)
         self.status = TRACKING
         self.state = self._state(TRACKING, stamp_s, 0.0, 1.0, 0.0, self._window_box())
         return self.state
@@ -393,7 +401,28 @@ class TemplateTracker:
                 return state
             return self._wide_search(image, stamp_s, bands, t0)
         self._maybe_transfer()
-        return self._track_locally(image, stamp_s, bands, t0)
+        state = self._track_locally(image, stamp_s, bands, t0)
+        if (
+            state.status == RECOVERING
+            and stamp_s - max(self._last_good_s, self._last_seen_s) > RECOVERY_SWEEP_AFTER_S
+        ):
+            # hidden this long, it may have been carried beyond the recovery's reach (a
+            # turn begun behind the occluder, with the coasting guess on the motion
+            # before): the sweep too, the vehicle still on its way at half speed
+            if self._sweep(image, stamp_s, bands):
+                status = TRACKING
+            else:
+                status = RECOVERING
+            self.status = status
+            self.state = self._state(
+                status,
+                stamp_s,
+                state.residual if status == RECOVERING else math.inf,
+                state.correlation if status == RECOVERING else self._sweep_rho,
+                time.perf_counter() - t0,
+                self._window_box(),
+            )
+        return self.state
 
     def _track_locally(self, image, stamp_s: float, bands, t0: float) -> TrackState:
         """The correlation search about the prediction, the affine alignment and the
@@ -428,7 +457,7 @@ class TemplateTracker:
         image = self._debloomed(image, bands, rect)
         raw, origin = self._roi_rect(image, rect)
         roi = lowpass(raw, scale)
-        self._raw, self._frame_noise = raw, None
+        self._image, self._frame_noise = image, None
         trust = self._trust(rect)
         t1 = time.perf_counter()
         avoid = self._lookalike_pixels() if self.status != TRACKING else []
@@ -530,6 +559,7 @@ class TemplateTracker:
                 self.kf.update(float(az), float(el))
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
+                self._wide = None  # (a sweep begun while recovering is about the old loss)
             if trust is not None or occluded or not clean or self.status != TRACKING:
                 # no new template from a patch partly invented or partly hidden, or from a
                 # fix that is not clean, nor from a re-acquisition's first frame (the next
@@ -752,41 +782,76 @@ class TemplateTracker:
             return math.inf
         bar = CLEAN_RATIO * statistics.median(r for _, r, _ in recent) + CLEAN_MARGIN
         measured = [v for _, _, v in recent if not math.isnan(v)]
-        self._bar_noise = statistics.median(measured) if measured else math.nan
+        enough = len(measured) >= NOISE_MIN_FIXES
+        self._bar_noise = max(statistics.median(measured), NOISE_MIN_SHARE) if enough else math.nan
         if len(recent) >= NOISE_MIN_FIXES:
-            self._noise_ref = (bar, self._bar_noise)
+            self._noise_ref = (bar, self._bar_noise, stamp_s)
         return bar
 
     def _noisy_match(self, rho: float, residual: float, bar: float) -> bool:
         """A match under rho_min that the image's noise explains. Clean fixes of residual
         r (the median of the last second's) cap a true match's correlation near 1 - r / 2
         (unit-variance patches: SSD = 2 - 2 rho); a match within the clean bar and within
-        NOISE_RHO_MARGIN of that cap is the target in a noisy frame (noise turned up by a
-        camera's gain lowers the search's peak, not the fit's place). Where the window is
-        noisier now than it was in those fixes (noise.py), r grows with the noise's
-        variance, as the residual of a noise-dominated fit does: a gain rising faster than
-        a second's fixes can follow. The noise is measured on NOISE_MIN_FIXES clean fixes or
-        more; with fewer (recovering, or the frames that confirm a re-lock, whose own
-        residual is kept as clean with no bar) it is the last so measured: a camera's
-        noise outlasts a loss, and a re-lock in it must not wait for a peak that the noise
-        keeps under rho_min."""
+        NOISE_RHO_MARGIN of that cap (NOISE_RELOCK_MARGIN while recovering; never under
+        NOISE_MIN_CORRELATION) is the target in a noisy frame (noise turned up by a
+        camera's gain lowers the search's peak, not the fit's place).
+
+        Where the fitted box's noise share (noise.py: noise over signal) is higher than
+        it was in those fixes (the median over NOISE_MIN_FIXES measured ones), r grows by
+        the ratio, at most NOISE_MAX_LOUDER times, as a noise-dominated residual does: a
+        gain rising faster than a second's fixes can follow. A box under NOISE_MIN_RATIO of
+        their share is not noisy the same way, and nothing under rho_min is kept there.
+
+        The noise is measured on NOISE_MIN_FIXES clean fixes or more; with fewer
+        (recovering, or the frames that confirm a re-lock, whose own residual is kept as
+        clean with no bar) it is the last so measured, for NOISE_MEMORY_S: a camera's noise
+        outlasts a loss, and a re-lock in it must not wait for a peak that the noise keeps
+        under rho_min."""
         ref = (bar, self._bar_noise)
         if len(self._residuals) < NOISE_MIN_FIXES or not math.isfinite(bar):
-            ref = self._noise_ref
+            bar, noise, when = self._noise_ref
+            if self._now - when > NOISE_MEMORY_S:
+                return False
+            ref = (bar, noise)
         bar, noise = ref
         if not math.isfinite(bar):
             return False
-        louder = 1.0 if math.isnan(noise) else self._noise_now() / max(noise, 1e-6)
+        louder = 1.0
+        if not math.isnan(noise):
+            share = self._noise_now()
+            louder = 1.0 if math.isnan(share) else share / noise
         if louder < NOISE_MIN_RATIO:
-            return False  # a window far quieter than the fixes': its poor match is not noise
-        r = (bar - CLEAN_MARGIN) / CLEAN_RATIO * max(1.0, louder)
+            return False  # a box far quieter than the fixes': its poor match is not noise
+        r = (bar - CLEAN_MARGIN) / CLEAN_RATIO * min(max(1.0, louder), NOISE_MAX_LOUDER)
         within_bar = residual <= CLEAN_RATIO * r + CLEAN_MARGIN
-        return within_bar and rho >= 1.0 - 0.5 * r - NOISE_RHO_MARGIN
+        # recovering, the search reaches further, and its best peak in the noise with it:
+        # a tighter margin (the poster's other half beside a flat wall matched at 0.67
+        # against a bound of 0.66, 13 deg off, under noise of 55)
+        margin = NOISE_RHO_MARGIN if self.status == TRACKING else NOISE_RELOCK_MARGIN
+        bound = max(1.0 - 0.5 * r - margin, NOISE_MIN_CORRELATION)
+        return within_bar and rho >= bound
 
     def _noise_now(self) -> float:
-        """This frame's window's noise share (noise.py), measured once, when asked."""
+        """The fitted box's noise share (noise.py) in this frame's camera image, measured
+        once, when asked; NaN for a box under 3 x 3 camera pixels. The box's, not the
+        search window's: what else the window holds (a flat wall beside the target) would
+        be taken for noise; and in the camera image, not the view: a view's resampling
+        smooths the noise by as much as its interpolation's phase, which a view transfer
+        changes."""
         if self._frame_noise is None:
-            self._frame_noise = noise_share(self._raw)
+            x0, y0, x1, y1 = self._window_extent(0.0)
+            view = self.lut.view
+            j0, j1 = max(0, math.floor(x0)), min(view.width, math.ceil(x1) + 1)
+            i0, i1 = max(0, math.floor(y0)), min(view.height, math.ceil(y1) + 1)
+            self._frame_noise = math.nan
+            if j1 - j0 >= 2 and i1 - i0 >= 2:
+                mx = self.lut.map_x[i0:i1, j0:j1]
+                my = self.lut.map_y[i0:i1, j0:j1]
+                h, w = self._image.shape[:2]
+                u0, u1 = max(0, math.floor(float(mx.min()))), min(w, math.ceil(float(mx.max())) + 1)
+                v0, v1 = max(0, math.floor(float(my.min()))), min(h, math.ceil(float(my.max())) + 1)
+                if u1 - u0 >= 3 and v1 - v0 >= 3:
+                    self._frame_noise = noise_share(self._image[v0:v1, u0:u1])
         return self._frame_noise
 
     def _is_clean(self, residual: float, stamp_s: float, bar: float) -> bool:
@@ -1383,6 +1448,28 @@ class TemplateTracker:
         p = self.params
         if self._wide is None:
             self._wide = self._new_wide_search(stamp_s)
+        since_s = self._wide.since_s
+        if self._sweep(image, stamp_s, bands):
+            status = TRACKING
+        else:
+            status = LOST if stamp_s - since_s > p.wide_search_for_s else WIDE_SEARCH
+        self.status = status
+        self.state = self._state(
+            status,
+            stamp_s,
+            math.inf,
+            self._sweep_rho,
+            time.perf_counter() - t0,
+            self._window_box(),
+        )
+        return self.state
+
+    def _sweep(self, image, stamp_s: float, bands) -> bool:
+        """This frame's part of the sweep all around (wide_search.py): whether it re-locked
+        (then tracking, the sweep done). Its best peak is kept as _sweep_rho."""
+        p = self.params
+        if self._wide is None:
+            self._wide = self._new_wide_search(stamp_s)
         w = self._wide
         if bands is None and p.suppress_blooming:
             bands = find_bloomed_columns(image)
@@ -1390,54 +1477,55 @@ class TemplateTracker:
         if bands and centre is not None:
             image = suppress_blooming(image, *centre, None, bands)
         rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8))
-        if sector is not None:
-            s, view = sector.scale, sector.view
-            lut = (
-                self.bank.nearest(ray)
-                if self.bank is not None
-                else ViewLUT.build(
-                    self.camera,
-                    VirtualView(
-                        *map(float, ray_to_direction(ray)), view.width, view.height, view.f
-                    ),
-                )
+        self._sweep_rho = float(rho)
+        if sector is None:
+            return False
+        s, view = sector.scale, sector.view
+        lut = (
+            self.bank.nearest(ray)
+            if self.bank is not None
+            else ViewLUT.build(
+                self.camera,
+                VirtualView(*map(float, ray_to_direction(ray)), view.width, view.height, view.f),
             )
-            saved = (self.A, self.b, self.lut)
-            # the template's own sampling (no re-cut here: the designated box D is kept)
-            self.A = np.eye(2) * s
-            self.lut = lut
-            self.b = lut.view.ray_to_pixel(ray)
-            # a correlation peak is not enough: refine and pass the normal acceptance test
-            R = self._search_samples(s)
-            raw, origin = self._roi(
-                self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2
-            )
-            residual = self._refine(lowpass(raw, s), origin)
-            if residual <= p.max_residual and self._sane(residual, np.eye(2) * s):
-                self._a_hist = []
-                self._misses = 0
-                self._residuals = []  # the target may look otherwise now
-                self._sizes = []  # ... and its size is this fix's, not one from before
-                self._clean = (stamp_s, self._log_size())
-                self._coast = (0.0, 0.0, stamp_s)  # (the sweep runs with the vehicle stopped)
-                az, el = self.lut.view.pixel_to_direction_fast(*self.b)
-                self.kf = DirectionFilter(float(az), float(el), stamp_s)
-                self._last_good_s = stamp_s
-                self._last_residual = (residual, stamp_s)
-                self.status = TRACKING
-                self._wide = None
-                status = TRACKING
-            else:
-                self.A, self.b, self.lut = saved
-                status = LOST if stamp_s - w.since_s > p.wide_search_for_s else WIDE_SEARCH
-                self.status = status
-        else:
-            status = LOST if stamp_s - w.since_s > p.wide_search_for_s else WIDE_SEARCH
-            self.status = status
-        self.state = self._state(
-            status, stamp_s, math.inf, float(rho), time.perf_counter() - t0, self._window_box()
         )
-        return self.state
+        saved = (self.A, self.b, self.lut)
+        # the template's own sampling (no re-cut here: the designated box D is kept)
+        self.A = np.eye(2) * s
+        self.lut = lut
+        self.b = lut.view.ray_to_pixel(ray)
+        # a correlation peak is not enough: refine and pass the normal acceptance test
+        R = self._search_samples(s)
+        raw, origin = self._roi(self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2)
+        roi = lowpass(raw, s)
+        residual = self._refine(roi, origin)
+        # a peak under rho_min (the target turned or grown since, at the sweep's coarse
+        # warp) must fit as well as a recovery's aligned re-lock; and, as there, a match
+        # with an occluder's band over the designated centre is not claimed
+        bar = p.max_residual
+        if rho < p.min_correlation or self.status == RECOVERING:
+            # (recovering, the vehicle goes on: no laxer than the recovery's own re-lock)
+            bar = max(REACQUIRE_MAX_RESIDUAL, self._loss_bar)
+        if (
+            residual > bar
+            or not self._sane(residual, np.eye(2) * s)
+            or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1])
+        ):
+            self.A, self.b, self.lut = saved
+            return False
+        self._a_hist = []
+        self._misses = 0
+        self._residuals = []  # the target may look otherwise now
+        self._sizes = []  # ... and its size is this fix's, not one from before
+        self._clean = (stamp_s, self._log_size())
+        self._coast = (0.0, 0.0, stamp_s)  # (no motion measured since the re-lock)
+        az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+        self.kf = DirectionFilter(float(az), float(el), stamp_s)
+        self._last_good_s = stamp_s
+        self._last_residual = (residual, stamp_s)
+        self.status = TRACKING
+        self._wide = None
+        return True
 
     def _new_wide_search(self, stamp_s: float) -> WideSearch:
         """The sweep's sector tables, about where the target was last seen (built once
@@ -1464,7 +1552,7 @@ class TemplateTracker:
         good = [
             (rho, sec, _unit(sec.centre_ray(loc, self.n)))
             for rho, sec, loc in peaks
-            if rho >= p.min_correlation  # (the rays of those only: a ray costs as a peak)
+            if rho >= WIDE_MIN_CORRELATION  # (the rays of those only: a ray costs as a peak)
         ]
         good = [g for g in good if not self._is_lookalike(g[2])]
         best_rho = max((pk[0] for pk in peaks), default=-1.0)

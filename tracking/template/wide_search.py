@@ -1,10 +1,10 @@
 """The tracker's wide search: after recovering has failed for a while (the vehicle
 stopped), the template is searched for all around, one small window per 20 deg sector
 of azimuth at the lost target's elevation, by normalised correlation; a third of the
-sectors a frame, besides the one the search started in.
+sectors a frame, nearest the start first, besides the one the search started in.
 
-The sectors' lookup tables are built once when the search starts, sampled at the
-template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
+The sectors' lookup tables are built once, the first time each is searched, sampled at
+the template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
 """
 
 from __future__ import annotations
@@ -22,16 +22,33 @@ from tracking.views import VirtualView, lookup_maps
 SWEEP_FRAMES = 3  # frames a whole sweep takes (the start's sector is searched in each)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Sector:
     """One window of the sweep: its view, lookup maps into the camera image (w x h
-    samples at `scale` view pixels each, centred on the view)."""
+    samples at `scale` view pixels each, centred on the view), made the first time the
+    sector is searched (a sweep's tables cost 13-18 ms: spread over its frames)."""
 
     view: VirtualView
-    map_x: np.ndarray
-    map_y: np.ndarray
+    camera: Camera
     scale: float
     size: tuple[int, int]
+    _maps: tuple[np.ndarray, np.ndarray] | None = None
+
+    def maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(map_x, map_y) into the camera image, float32 (cv2.remap's)."""
+        if self._maps is None:
+            w, h = self.size
+            jj, ii = np.mgrid[0:h, 0:w].astype(np.float64)
+            v, s = self.view, self.scale
+            px = np.stack(
+                [
+                    (ii - (w - 1) / 2) * s + (v.width - 1) / 2,
+                    (jj - (h - 1) / 2) * s + (v.height - 1) / 2,
+                ],
+                axis=-1,
+            )
+            self._maps = lookup_maps(self.camera, v.pixel_to_ray(px))
+        return self._maps
 
     def centre_ray(self, loc: tuple[int, int], n: tuple[int, int]) -> np.ndarray:
         """The ray at the template's centre for a correlation peak at loc (top-left)."""
@@ -65,7 +82,11 @@ class WideSearch:
         w = int(math.ceil(2 * view.f * math.tan(half_sector) / scale)) + nx + 2
         h = ny + 2 * search_samples + 2
         self.sectors: list[Sector] = []
-        for i in range(int(round(360 / sector_deg))):
+        count = int(round(360 / sector_deg))
+        # nearest the start first, either way: a sweep's first frame covers the sectors
+        # that a turn while the target was hidden most likely carried it into
+        order = sorted(range(count), key=lambda i: (min(i, count - i), i > count - i))
+        for i in order:
             v = VirtualView(
                 float(az0 + i * math.radians(sector_deg)),
                 float(np.clip(el0, -1.4, 1.4)),
@@ -73,16 +94,7 @@ class WideSearch:
                 view.height,
                 view.f,
             )
-            jj, ii = np.mgrid[0:h, 0:w].astype(np.float64)
-            px = np.stack(
-                [
-                    (ii - (w - 1) / 2) * scale + (v.width - 1) / 2,
-                    (jj - (h - 1) / 2) * scale + (v.height - 1) / 2,
-                ],
-                axis=-1,
-            )
-            mx, my = lookup_maps(camera, v.pixel_to_ray(px))
-            self.sectors.append(Sector(v, mx, my, scale, (w, h)))
+            self.sectors.append(Sector(v, camera, scale, (w, h)))
 
     def peaks(self, image: np.ndarray, template_u8: np.ndarray) -> list[tuple]:
         """(rho, sector, loc) of the correlation peaks in a (debloomed) camera image of the
@@ -96,10 +108,11 @@ class WideSearch:
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
         for sector in self.sectors[:1] + take:
+            map_x, map_y = sector.maps()
             win = cv2.remap(
                 search_img,
-                sector.map_x,
-                sector.map_y,
+                map_x,
+                map_y,
                 cv2.INTER_LINEAR,
                 borderMode=cv2.BORDER_CONSTANT,
             ).astype(np.float32)
