@@ -64,6 +64,9 @@ TUNE = [
     "blur_weave_rocket",
     "pole_turn_astronaut",
     "pole_turn_wide_astronaut",
+    "turn_blur_coffee",
+    "turn_blur_astronaut",
+    "turn_blur_chelsea",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

@@ -219,10 +219,9 @@ def test_view_transfer_carries_a_track_across_the_180_seam(tmp_path):
     assert s.success_at_1_5 >= 0.95
 
 
-def test_the_target_is_found_again_after_a_jump(tmp_path):
-    """Knocked round by 100 deg, the target is found again all around, by the sweep
-    that runs with the recovery once it has lasted RECOVERY_SWEEP_AFTER_S (the wide
-    search, with the vehicle stopped, would have waited for recover_for_s)."""
+def test_wide_search_finds_the_target_after_a_jump(tmp_path):
+    """Knocked round by 100 deg, beyond the reach of the sweep while recovering (the
+    look-alike scan's, +-40 deg), the target is found again by the wide search."""
     from app.session.intents import Designate
     from app.session.session import Session
     from drivers import open_vehicle
@@ -237,7 +236,7 @@ def test_the_target_is_found_again_after_a_jump(tmp_path):
         seen = []
         for _ in range(60):
             seen.append(session.step().track.status)
-        assert RECOVERING in seen and WIDE_SEARCH not in seen and seen[-1] == TRACKING
+        assert RECOVERING in seen and WIDE_SEARCH in seen and seen[-1] == TRACKING
         centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
         az, el, _ = v.sim.direction_of(centre)
         t = session.modes["servo"].track
@@ -302,6 +301,29 @@ def test_a_target_carried_beyond_the_recoverys_reach_is_found_while_recovering()
     az, el = lut.view.pixel_to_direction_fast(230.0, 100.0)  # where it shows now
     assert abs(after[0].azimuth_rad - az) < math.radians(0.3)
     assert abs(after[0].elevation_rad - el) < math.radians(0.3)
+
+
+@pytest.mark.parametrize("dx", [80, 100])
+def test_a_copy_beyond_the_local_scan_is_not_taken_while_the_target_is_hidden(dx):
+    """A copy of the poster 80 or 100 px (25 or 30 deg) beside the target, beyond the
+    look-alike scan's local reach (+-64 px): hidden for 1.2 s, the target is not taken
+    for the copy by the sweep while recovering (the scan's sectors remember it), and is
+    held again where it is once it shows. (A second reading found the copy claimed from
+    the seventh hidden frame on, and held after the target came back.)"""
+    img = scene().copy()
+    img[70:130, 120 + dx : 180 + dx] = img[70:130, 120:180]  # the copy
+    brick = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+    hidden = img.copy()
+    hidden[60:140, 110:190] = brick[60:140, 110:190]  # the target hidden, the copy not
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    for k in range(1, 11):
+        assert t.update(img, k / 15).status == TRACKING
+    assert all(t.update(hidden, k / 15).status != TRACKING for k in range(11, 29))
+    back = [t.update(img, k / 15) for k in range(29, 40)]
+    assert back[-1].status == TRACKING
+    az, _ = lut.view.pixel_to_direction_fast(150.0, 100.0)
+    assert abs(back[-1].azimuth_rad - az) < math.radians(0.5)
 
 
 def test_ecc_aligner_recovers_the_same_warp():
@@ -653,14 +675,15 @@ def test_the_noise_rule_only_lowers_rho_min_where_the_clean_fixes_are_noisy():
 
 def test_the_noise_rule_follows_the_boxs_noise_share():
     """Fixes at r = 0.3 in a box whose noise share (noise.py) was 0.2: in a box twice as
-    noisy, r counts as 0.6 (bound 0.55, bar 1.25); ten times as noisy, as 1.2 at most
-    (4 x), and the bound stops at 0.5; in a box under half as noisy, which the noise does
-    not explain, nothing under rho_min is kept."""
+    noisy, r counts as 0.6 (bound 0.55, bar 1.25); ten times as noisy, 1.2, under a
+    bound that stops at 0.5; in a box under half as noisy, which the noise does not
+    explain, nothing under rho_min is kept. Fixes at r = 0.1 in a box ten times as noisy
+    count 4 times at most: r 0.4, bound 0.65 (not 1.0 and 0.5)."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
 
-    def keeps(rho, residual, share):
-        t._residuals = [(1.0 + 0.05 * i, 0.3, 0.2) for i in range(8)]
+    def keeps(rho, residual, share, r=0.3):
+        t._residuals = [(1.0 + 0.05 * i, r, 0.2) for i in range(8)]
         bar = t._clean_bar(1.4)
         t._frame_noise = share  # this frame's box, as measured
         return t._noisy_match(rho, residual, bar)
@@ -669,9 +692,10 @@ def test_the_noise_rule_follows_the_boxs_noise_share():
     assert not keeps(0.6, 0.9, 0.2)
     assert keeps(0.6, 0.9, 0.4)  # twice as noisy
     assert not keeps(0.5, 0.9, 0.4)  # under its bound
-    assert keeps(0.52, 2.4, 2.0)  # ten times: r 1.2, bar 2.45
-    assert not keeps(0.52, 2.5, 2.0)
-    assert not keeps(0.48, 2.4, 2.0)  # under the floor
+    assert keeps(0.52, 0.9, 2.0)  # ten times: bound at its floor
+    assert not keeps(0.48, 0.9, 2.0)  # under the floor
+    assert keeps(0.66, 0.8, 2.0, r=0.1)  # ten times, counted 4 times
+    assert not keeps(0.6, 0.8, 2.0, r=0.1)
     assert not keeps(0.72, 0.4, 0.09)  # far quieter: not the noise
 
 

@@ -24,8 +24,10 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
    passing one that is not clean (BAND_MAX_LEFT); a match is never claimed while an
    occluder covers the designated centre, nor a box whose shape is far from the first
    box's (MAX_ASPECT), nor a re-lock that fits worse than the target did;
-7. a rejected frame keeps the prediction; after `recover_for_s` without success the
-   tracker searches 360 deg in 20 deg sectors (wide search), then gives up (lost);
+7. a rejected frame keeps the prediction; after RECOVERY_SWEEP_AFTER_S the sectors
+   within 40 deg of it are searched as well (the look-alike scan's reach), and after
+   `recover_for_s` without success the tracker searches 360 deg in 20 deg sectors
+   with the vehicle stopped (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
    its size changes by more than SRmax (either way) or its shape drifts too far, never
    from a patch that matches worse than RESHAPE_MAX_RESIDUAL or from a fix that is not
@@ -151,6 +153,7 @@ MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
 # fit this good, or as good as the clean fits were before the loss
 REACQUIRE_MAX_RESIDUAL = 0.3
 RECOVERY_SWEEP_AFTER_S = 0.5  # recovering this long, the wide search's sweep runs as well
+RECOVERY_SWEEP_SECTORS = 5  # ... over the sectors nearest the target (0, +-20, +-40 deg)
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
@@ -273,7 +276,9 @@ class TemplateTracker:
         az, el = ray_to_direction(view.pixel_to_ray(self.b))
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: WideSearch | None = None
-        self._sweep_rho = 0.0  # the last sweep's best peak
+        self._scan_tables: tuple | None = None  # ((az, el, scale), tables) of the last scan
+        self._sweep_rho = 0.0  # the last sweep's candidate's peak (or its best)
+        self._sweep_residual = math.inf  # ... and the candidate's fit, when it re-locked
         self._lookalikes: list[tuple[float, float, float]] = []  # d az, d el rad; seen at s
         self._since_scan = LOOKALIKE_EVERY  # scan on the first tracked frame
         self._now = stamp_s
@@ -281,7 +286,8 @@ class TemplateTracker:
         self._coast = (0.0, 0.0, 0.0)  # az, el rates (rad/s) at the last loss, its stamp (s)
         self._a_hist: list[tuple[float, np.ndarray]] = []  # accepted warps since the last cut
         self._sizes: list[tuple[float, float]] = []  # (stamp, log of the box's angles), recent
-        # (stamp, residual, the window's noise share: noise.py) of the clean fixes
+        # (stamp, residual, the box's noise share: noise.py, NaN if not measured) of the
+        # clean fixes
         self._residuals: list[tuple[float, float, float]] = []
         self._image: np.ndarray | None = None  # this frame's camera image (debloomed)
         self._frame_noise: float | None = None  # its noise share (noise.py), once measured
@@ -417,7 +423,7 @@ class TemplateTracker:
             self.state = self._state(
                 status,
                 stamp_s,
-                state.residual if status == RECOVERING else math.inf,
+                state.residual if status == RECOVERING else self._sweep_residual,
                 state.correlation if status == RECOVERING else self._sweep_rho,
                 time.perf_counter() - t0,
                 self._window_box(),
@@ -560,6 +566,7 @@ class TemplateTracker:
             else:  # re-acquired: the jump since the last fix is no rate, start the filter again
                 self.kf = DirectionFilter(float(az), float(el), stamp_s)
                 self._wide = None  # (a sweep begun while recovering is about the old loss)
+
             if trust is not None or occluded or not clean or self.status != TRACKING:
                 # no new template from a patch partly invented or partly hidden, or from a
                 # fix that is not clean, nor from a re-acquisition's first frame (the next
@@ -615,7 +622,8 @@ class TemplateTracker:
                 status = WIDE_SEARCH  # the sweep goes on (its tables are kept)
             elif stamp_s - max(self._last_good_s, self._last_seen_s) > p.recover_for_s:
                 status = WIDE_SEARCH
-                self._wide = None
+                if self._wide is not None:  # the recovery's sweep: its tables go on
+                    self._wide.since_s = stamp_s
         if self.status == TRACKING and status != TRACKING:
             # how well the target matched then: the last bar there was, when the last
             # second had no clean fix (a pole creeping in leaves none)
@@ -704,7 +712,9 @@ class TemplateTracker:
     def _scan_lookalikes(self, image: np.ndarray, stamp_s: float) -> None:
         """Remember where, about the target, something else matches the template as well
         (a copy of the poster): after a loss, a re-lock there is no re-lock. Searched
-        over the recovery search's widest reach, as offsets of direction from the target."""
+        over the recovery search's widest reach and, beyond it, over the sectors the sweep
+        while recovering reaches (RECOVERY_SWEEP_SECTORS: +-40 deg), as offsets of
+        direction from the target."""
         p = self.params
         s = self._scale()
         R = self._search_samples(s, 2 * p.recovery_radius_px)
@@ -725,6 +735,15 @@ class TemplateTracker:
             az, el = self.lut.view.pixel_to_direction_fast(*px)
             found.append((wrap_angle_rad(az - az0), el - el0, stamp_s))
             score[((xx - (loc[0] - R)) ** 2 + (yy - (loc[1] - R)) ** 2) <= own * own] = -1.0
+        # the sectors beside the target's (its own is the local scan's): a sector's best
+        # peak, one per sector (tables made about the target now, kept for the next scan
+        # while it has moved less than LOOKALIKE_DEG)
+        sectors = self._scan_sectors(az0, el0, s, stamp_s)
+        for rho, sector, loc in sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS)[1:]:
+            if rho < p.min_correlation - 0.1:
+                continue
+            az, el = (float(v) for v in ray_to_direction(_unit(sector.centre_ray(loc, self.n))))
+            found.append((wrap_angle_rad(az - az0), el - el0, stamp_s))
         # one not found this time (hidden by a passer-by) is kept a while: forgetting it is
         # what would let a re-lock take it
         tol = math.radians(LOOKALIKE_DEG)
@@ -735,6 +754,20 @@ class TemplateTracker:
             and all(math.hypot(old[0] - f[0], old[1] - f[1]) > tol for f in found)
         ]
         self._lookalikes = found + kept
+
+    def _scan_sectors(self, az0: float, el0: float, scale: float, stamp_s: float) -> WideSearch:
+        """The look-alike scan's sector tables about (az0, el0) rad at this scale: those of
+        the last scan while the target has moved less than LOOKALIKE_DEG and the scale
+        less than 10 % (a sector's tables cost about 1 ms to make)."""
+        old = self._scan_tables
+        if old is not None:
+            (a, e, sc), tables = old
+            near = math.hypot(wrap_angle_rad(az0 - a), el0 - e) < math.radians(LOOKALIKE_DEG)
+            if near and abs(scale / sc - 1.0) < 0.1:
+                return tables
+        tables = self._new_sweep(az0, el0, scale, stamp_s)
+        self._scan_tables = ((az0, el0, scale), tables)
+        return tables
 
     def _lookalike_pixels(self) -> list[np.ndarray]:
         """View pixels where the remembered look-alikes should be now (about the
@@ -845,11 +878,9 @@ class TemplateTracker:
             i0, i1 = max(0, math.floor(y0)), min(view.height, math.ceil(y1) + 1)
             self._frame_noise = math.nan
             if j1 - j0 >= 2 and i1 - i0 >= 2:
-                mx = self.lut.map_x[i0:i1, j0:j1]
-                my = self.lut.map_y[i0:i1, j0:j1]
+                u0, v0, u1, v1 = self._disc_rect((j0, i0, j1, i1))  # (the mirror's only)
                 h, w = self._image.shape[:2]
-                u0, u1 = max(0, math.floor(float(mx.min()))), min(w, math.ceil(float(mx.max())) + 1)
-                v0, v1 = max(0, math.floor(float(my.min()))), min(h, math.ceil(float(my.max())) + 1)
+                u0, v0, u1, v1 = max(0, u0), max(0, v0), min(w, u1), min(h, v1)
                 if u1 - u0 >= 3 and v1 - v0 >= 3:
                     self._frame_noise = noise_share(self._image[v0:v1, u0:u1])
         return self._frame_noise
@@ -1457,7 +1488,7 @@ class TemplateTracker:
         self.state = self._state(
             status,
             stamp_s,
-            math.inf,
+            self._sweep_residual,
             self._sweep_rho,
             time.perf_counter() - t0,
             self._window_box(),
@@ -1476,8 +1507,10 @@ class TemplateTracker:
         centre = getattr(self.camera, "radial_centre_px", None)
         if bands and centre is not None:
             image = suppress_blooming(image, *centre, None, bands)
-        rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8))
-        self._sweep_rho = float(rho)
+        # recovering, the vehicle on its way: only as far as the look-alike scan reaches
+        nearest = RECOVERY_SWEEP_SECTORS if self.status == RECOVERING else None
+        rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8, nearest))
+        self._sweep_rho, self._sweep_residual = float(rho), math.inf
         if sector is None:
             return False
         s, view = sector.scale, sector.view
@@ -1505,7 +1538,7 @@ class TemplateTracker:
         bar = p.max_residual
         if rho < p.min_correlation or self.status == RECOVERING:
             # (recovering, the vehicle goes on: no laxer than the recovery's own re-lock)
-            bar = max(REACQUIRE_MAX_RESIDUAL, self._loss_bar)
+            bar = min(p.max_residual, max(REACQUIRE_MAX_RESIDUAL, self._loss_bar))
         if (
             residual > bar
             or not self._sane(residual, np.eye(2) * s)
@@ -1518,11 +1551,14 @@ class TemplateTracker:
         self._residuals = []  # the target may look otherwise now
         self._sizes = []  # ... and its size is this fix's, not one from before
         self._clean = (stamp_s, self._log_size())
-        self._coast = (0.0, 0.0, stamp_s)  # (no motion measured since the re-lock)
+        if self.status == WIDE_SEARCH:
+            self._coast = (0.0, 0.0, stamp_s)  # (the vehicle stopped for the sweep)
+        # (recovering, the vehicle went on: the motion at the loss still holds)
         az, el = self.lut.view.pixel_to_direction_fast(*self.b)
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._last_good_s = stamp_s
         self._last_residual = (residual, stamp_s)
+        self._sweep_residual = residual
         self.status = TRACKING
         self._wide = None
         return True
@@ -1530,17 +1566,20 @@ class TemplateTracker:
     def _new_wide_search(self, stamp_s: float) -> WideSearch:
         """The sweep's sector tables, about where the target was last seen (built once
         per wide search, and kept while it goes on)."""
-        view = self.lut.view
-        s = self._scale()
-        az0, el0 = (float(v) for v in ray_to_direction(view.pixel_to_ray(self.b)))
+        az0, el0 = (float(v) for v in ray_to_direction(self.lut.view.pixel_to_ray(self.b)))
+        return self._new_sweep(az0, el0, self._scale(), stamp_s)
+
+    def _new_sweep(self, az0: float, el0: float, scale: float, stamp_s: float) -> WideSearch:
+        """Sector tables about (az0, el0) rad, sampled at `scale` view pixels (the
+        template's spacing)."""
         return WideSearch(
             self.camera,
-            view,
+            self.lut.view,
             az0,
             el0,
-            s,
+            scale,
             self.n,
-            self._search_samples(s),
+            self._search_samples(scale),
             self.params.wide_sector_deg,
             stamp_s,
         )

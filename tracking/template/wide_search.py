@@ -60,7 +60,8 @@ class Sector:
 
 
 class WideSearch:
-    """The sweep started at `since_s` from a target last seen at (az0, el0), rad."""
+    """The sweep started at `since_s` from a target last seen at (az0, el0), rad (the
+    tracker's wide search restarts the clock of one begun while recovering)."""
 
     def __init__(
         self,
@@ -96,18 +97,25 @@ class WideSearch:
             )
             self.sectors.append(Sector(v, camera, scale, (w, h)))
 
-    def peaks(self, image: np.ndarray, template_u8: np.ndarray) -> list[tuple]:
+    def peaks(
+        self, image: np.ndarray, template_u8: np.ndarray, nearest: int | None = None
+    ) -> list[tuple]:
         """(rho, sector, loc) of the correlation peaks in a (debloomed) camera image of the
         sector holding the search's start and of the next 1/SWEEP_FRAMES of the others
-        (a whole sweep takes SWEEP_FRAMES frames: a frame's time stays bounded, and the
-        vehicle is stopped meanwhile), the start's sector first."""
-        rest = self.sectors[1:]
-        m = math.ceil(len(rest) / SWEEP_FRAMES)
-        take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
-        self._next = (self._next + m) % max(len(rest), 1)
+        (a whole sweep takes SWEEP_FRAMES frames: a frame's time stays bounded), the
+        start's sector first; or, given `nearest`, of that many sectors nearest the start
+        (the start's included), all of them."""
+        if nearest is not None:
+            searched = self.sectors[:nearest]
+        else:
+            rest = self.sectors[1:]
+            m = math.ceil(len(rest) / SWEEP_FRAMES)
+            take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
+            self._next = (self._next + m) % max(len(rest), 1)
+            searched = self.sectors[:1] + take
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
-        for sector in self.sectors[:1] + take:
+        for sector in searched:
             map_x, map_y = sector.maps()
             win = cv2.remap(
                 search_img,
