@@ -1,6 +1,7 @@
 """The template tracker (the paper's visual-servoing tracker) and its siblings: the wide
 search (wide_search.py), the drift correction of the designated box (drift.py),
-blooming suppression (blooming.py) and the warp geometry they share (warp.py)."""
+blooming suppression (blooming.py), occluders' bands (occluder.py), the image's noise
+(noise.py) and the warp geometry they share (warp.py)."""
 
 from tracking.template.tracker import (
     LOST,
