@@ -237,6 +237,9 @@ def test_wide_search_finds_the_target_after_a_jump(tmp_path):
         for _ in range(60):
             seen.append(session.step().track.status)
         assert RECOVERING in seen and WIDE_SEARCH in seen and seen[-1] == TRACKING
+        # held from the re-lock on: a wrong one (a sweep's low peak taken at a residual of
+        # 0.58, the bar at a loss right after the designation being none) is lost again
+        assert all(s == TRACKING for s in seen[seen.index(TRACKING) :])
         centre = v.sim.world.surface("poster-astronaut").corners().mean(axis=0)
         az, el, _ = v.sim.direction_of(centre)
         t = session.modes["servo"].track
@@ -292,15 +295,18 @@ def test_a_target_carried_beyond_the_recoverys_reach_is_found_while_recovering()
     """Hidden for 0.8 s while the vehicle turned (a turn begun behind a pole, which the
     coasting guess, on the motion before, cannot know), the target shows again 80 px
     (25 deg) off: the sweep, running with the recovery once it has lasted
-    RECOVERY_SWEEP_AFTER_S, finds it at once, long before the wide search would (2 s)."""
+    RECOVERY_SWEEP_AFTER_S, finds it within two frames, long before the wide search would
+    (2 s)."""
     img = scene()
     t, lut = tracker()
     t.start(img, lut, (130, 80, 40, 40))
     after = _far_jump(t, img, 80)
-    assert after[0].status == TRACKING
+    first = next(i for i, st in enumerate(after) if st.status == TRACKING)
+    assert first <= 1  # (the sectors beside the start's are searched over two frames)
+    assert all(st.status == TRACKING for st in after[first:])
     az, el = lut.view.pixel_to_direction_fast(230.0, 100.0)  # where it shows now
-    assert abs(after[0].azimuth_rad - az) < math.radians(0.3)
-    assert abs(after[0].elevation_rad - el) < math.radians(0.3)
+    assert abs(after[first].azimuth_rad - az) < math.radians(0.3)
+    assert abs(after[first].elevation_rad - el) < math.radians(0.3)
 
 
 @pytest.mark.parametrize("dx", [80, 100])

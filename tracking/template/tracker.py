@@ -154,6 +154,7 @@ MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
 REACQUIRE_MAX_RESIDUAL = 0.3
 RECOVERY_SWEEP_AFTER_S = 0.5  # recovering this long, the wide search's sweep runs as well
 RECOVERY_SWEEP_SECTORS = 5  # ... over the sectors nearest the target (0, +-20, +-40 deg)
+RECOVERY_SWEEP_FRAMES = 2  # ... the start's each frame, the others over this many frames
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
@@ -739,7 +740,8 @@ class TemplateTracker:
         # peak, one per sector (tables made about the target now, kept for the next scan
         # while it has moved less than LOOKALIKE_DEG)
         sectors = self._scan_sectors(az0, el0, s, stamp_s)
-        for rho, sector, loc in sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS)[1:]:
+        found_beside = sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1)[1:]
+        for rho, sector, loc in found_beside:
             if rho < p.min_correlation - 0.1:
                 continue
             az, el = (float(v) for v in ray_to_direction(_unit(sector.centre_ray(loc, self.n))))
@@ -1507,9 +1509,11 @@ class TemplateTracker:
         centre = getattr(self.camera, "radial_centre_px", None)
         if bands and centre is not None:
             image = suppress_blooming(image, *centre, None, bands)
-        # recovering, the vehicle on its way: only as far as the look-alike scan reaches
-        nearest = RECOVERY_SWEEP_SECTORS if self.status == RECOVERING else None
-        rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8, nearest))
+        # recovering, the vehicle on its way: only as far as the look-alike scan reaches,
+        # over two frames (a recovery frame's time stays near a tracking frame's)
+        recovering = self.status == RECOVERING
+        near = (RECOVERY_SWEEP_SECTORS, RECOVERY_SWEEP_FRAMES) if recovering else (None,)
+        rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8, *near))
         self._sweep_rho, self._sweep_residual = float(rho), math.inf
         if sector is None:
             return False
@@ -1539,6 +1543,9 @@ class TemplateTracker:
         if rho < p.min_correlation or self.status == RECOVERING:
             # (recovering, the vehicle goes on: no laxer than the recovery's own re-lock)
             bar = min(p.max_residual, max(REACQUIRE_MAX_RESIDUAL, self._loss_bar))
+        if rho < p.min_correlation:
+            # ... whose aligned correlation (SSD = 2 - 2 rho) must reach rho_min, as there
+            bar = min(bar, 2.0 * (1.0 - p.min_correlation))
         if (
             residual > bar
             or not self._sane(residual, np.eye(2) * s)

@@ -98,21 +98,21 @@ class WideSearch:
             self.sectors.append(Sector(v, camera, scale, (w, h)))
 
     def peaks(
-        self, image: np.ndarray, template_u8: np.ndarray, nearest: int | None = None
+        self,
+        image: np.ndarray,
+        template_u8: np.ndarray,
+        nearest: int | None = None,
+        frames: int = SWEEP_FRAMES,
     ) -> list[tuple]:
         """(rho, sector, loc) of the correlation peaks in a (debloomed) camera image of the
-        sector holding the search's start and of the next 1/SWEEP_FRAMES of the others
-        (a whole sweep takes SWEEP_FRAMES frames: a frame's time stays bounded), the
-        start's sector first; or, given `nearest`, of that many sectors nearest the start
-        (the start's included), all of them."""
-        if nearest is not None:
-            searched = self.sectors[:nearest]
-        else:
-            rest = self.sectors[1:]
-            m = math.ceil(len(rest) / SWEEP_FRAMES)
-            take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
-            self._next = (self._next + m) % max(len(rest), 1)
-            searched = self.sectors[:1] + take
+        sector holding the search's start and of the next 1/frames of the others (all
+        of them, or the `nearest` - 1 nearest the start): a whole sweep takes `frames`
+        frames, so that a frame's time stays bounded; the start's sector first."""
+        rest = self.sectors[1:nearest]
+        m = math.ceil(len(rest) / frames)
+        take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
+        self._next = (self._next + m) % max(len(rest), 1)
+        searched = self.sectors[:1] + take
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
         for sector in searched:
