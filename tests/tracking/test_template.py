@@ -309,15 +309,22 @@ def test_a_target_carried_beyond_the_recoverys_reach_is_found_while_recovering()
     assert abs(after[first].elevation_rad - el) < math.radians(0.3)
 
 
-@pytest.mark.parametrize("dx", [80, 100])
-def test_a_copy_beyond_the_local_scan_is_not_taken_while_the_target_is_hidden(dx):
+@pytest.mark.parametrize(("dx", "stretched"), [(80, False), (100, False), (100, True)])
+def test_a_copy_beyond_the_local_scan_is_not_taken_while_the_target_is_hidden(dx, stretched):
     """A copy of the poster 80 or 100 px (25 or 30 deg) beside the target, beyond the
-    look-alike scan's local reach (+-64 px): hidden for 1.2 s, the target is not taken
-    for the copy by the sweep while recovering (the scan's sectors remember it), and is
-    held again where it is once it shows. (A second reading found the copy claimed from
-    the seventh hidden frame on, and held after the target came back.)"""
+    look-alike scan's local reach (+-64 px), as it is or stretched 1.15 across and 0.87
+    up (so that it scores under rho_min, 0.68, and over the sweep's 0.6): hidden for
+    1.2 s, the target is not taken for the copy by the sweep while recovering (the
+    scan's sectors remember it), and is held again where it is once it shows. (Second
+    readings found the copy claimed from the seventh hidden frame on, and held after the
+    target came back; and then the stretched one, which the scan did not remember.)"""
     img = scene().copy()
-    img[70:130, 120 + dx : 180 + dx] = img[70:130, 120:180]  # the copy
+    patch = img[40:160, 90:210].copy()
+    A = np.diag([1.15, 0.87]) if stretched else np.eye(2)
+    c = np.array([60.0, 60.0])
+    M = np.hstack([A, (c - A @ c)[:, None]])
+    stretched = cv2.warpAffine(patch, M, (120, 120), borderMode=cv2.BORDER_REFLECT)
+    img[70:130, 120 + dx : 180 + dx] = stretched[30:90, 30:90]  # the copy
     brick = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
     hidden = img.copy()
     hidden[60:140, 110:190] = brick[60:140, 110:190]  # the target hidden, the copy not

@@ -24,8 +24,8 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
    passing one that is not clean (BAND_MAX_LEFT); a match is never claimed while an
    occluder covers the designated centre, nor a box whose shape is far from the first
    box's (MAX_ASPECT), nor a re-lock that fits worse than the target did;
-7. a rejected frame keeps the prediction; after RECOVERY_SWEEP_AFTER_S the sectors
-   within 40 deg of it are searched as well (the look-alike scan's reach), and after
+7. a rejected frame keeps the prediction; after RECOVERY_SWEEP_AFTER_S the five 20 deg
+   sectors about it are searched as well (+-50 deg: the look-alike scan's reach), and after
    `recover_for_s` without success the tracker searches 360 deg in 20 deg sectors
    with the vehicle stopped (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
@@ -153,8 +153,10 @@ MAX_SEARCH_SAMPLES = 96  # a search's reach, in template samples
 # fit this good, or as good as the clean fits were before the loss
 REACQUIRE_MAX_RESIDUAL = 0.3
 RECOVERY_SWEEP_AFTER_S = 0.5  # recovering this long, the wide search's sweep runs as well
-RECOVERY_SWEEP_SECTORS = 5  # ... over the sectors nearest the target (0, +-20, +-40 deg)
+RECOVERY_SWEEP_SECTORS = 5  # ... over the sectors nearest the target (0, +-20, +-40 deg
+# centres: +-50 deg at wide_sector_deg = 20)
 RECOVERY_SWEEP_FRAMES = 2  # ... the start's each frame, the others over this many frames
+SCAN_TABLES_KEEP_DEG = 1.0  # the look-alike scan's sector tables serve while it moved less
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
@@ -415,7 +417,12 @@ class TemplateTracker:
         ):
             # hidden this long, it may have been carried beyond the recovery's reach (a
             # turn begun behind the occluder, with the coasting guess on the motion
-            # before): the sweep too, the vehicle still on its way at half speed
+            # before): the sweep too, the vehicle still on its way at half speed, about
+            # the prediction as it moves (the look-alike scan's reach is about it)
+            if self._wide is not None and self._off_sweep_start() > math.radians(
+                self.params.wide_sector_deg / 2
+            ):
+                self._wide = None
             if self._sweep(image, stamp_s, bands):
                 status = TRACKING
             else:
@@ -609,6 +616,7 @@ class TemplateTracker:
             self._coast = (*self.kf.rates_rad_s, stamp_s)
             self._misses = 0
             self._last_seen_s = stamp_s
+            self._wide = None  # (seen: a sweep begun before is about where it was)
             status = RECOVERING
         else:
             self.A, self.b, self.lut, self._a_hist = A0, b0, lut0, hist0
@@ -624,7 +632,7 @@ class TemplateTracker:
             elif stamp_s - max(self._last_good_s, self._last_seen_s) > p.recover_for_s:
                 status = WIDE_SEARCH
                 if self._wide is not None:  # the recovery's sweep: its tables go on
-                    self._wide.since_s = stamp_s
+                    self._wide.since_s, self._wide.next_sector = stamp_s, 0
         if self.status == TRACKING and status != TRACKING:
             # how well the target matched then: the last bar there was, when the last
             # second had no clean fix (a pole creeping in leaves none)
@@ -714,7 +722,7 @@ class TemplateTracker:
         """Remember where, about the target, something else matches the template as well
         (a copy of the poster): after a loss, a re-lock there is no re-lock. Searched
         over the recovery search's widest reach and, beyond it, over the sectors the sweep
-        while recovering reaches (RECOVERY_SWEEP_SECTORS: +-40 deg), as offsets of
+        while recovering reaches (RECOVERY_SWEEP_SECTORS: +-50 deg), as offsets of
         direction from the target."""
         p = self.params
         s = self._scale()
@@ -738,11 +746,11 @@ class TemplateTracker:
             score[((xx - (loc[0] - R)) ** 2 + (yy - (loc[1] - R)) ** 2) <= own * own] = -1.0
         # the sectors beside the target's (its own is the local scan's): a sector's best
         # peak, one per sector (tables made about the target now, kept for the next scan
-        # while it has moved less than LOOKALIKE_DEG)
+        # while it has moved less than SCAN_TABLES_KEEP_DEG)
         sectors = self._scan_sectors(az0, el0, s, stamp_s)
         found_beside = sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1)[1:]
         for rho, sector, loc in found_beside:
-            if rho < p.min_correlation - 0.1:
+            if rho < WIDE_MIN_CORRELATION:  # (what the sweep would align)
                 continue
             az, el = (float(v) for v in ray_to_direction(_unit(sector.centre_ray(loc, self.n))))
             found.append((wrap_angle_rad(az - az0), el - el0, stamp_s))
@@ -759,12 +767,13 @@ class TemplateTracker:
 
     def _scan_sectors(self, az0: float, el0: float, scale: float, stamp_s: float) -> WideSearch:
         """The look-alike scan's sector tables about (az0, el0) rad at this scale: those of
-        the last scan while the target has moved less than LOOKALIKE_DEG and the scale
-        less than 10 % (a sector's tables cost about 1 ms to make)."""
+        the last scan while the target has moved less than SCAN_TABLES_KEEP_DEG and the
+        scale less than 10 % (a sector's tables cost about 1 ms to make)."""
         old = self._scan_tables
         if old is not None:
             (a, e, sc), tables = old
-            near = math.hypot(wrap_angle_rad(az0 - a), el0 - e) < math.radians(LOOKALIKE_DEG)
+            moved = math.hypot(wrap_angle_rad(az0 - a), el0 - e)
+            near = moved < math.radians(SCAN_TABLES_KEEP_DEG)
             if near and abs(scale / sc - 1.0) < 0.1:
                 return tables
         tables = self._new_sweep(az0, el0, scale, stamp_s)
@@ -1497,6 +1506,14 @@ class TemplateTracker:
         )
         return self.state
 
+    def _off_sweep_start(self) -> float:
+        """How far (rad) the prediction is from the sector the sweep started in."""
+        start = self._wide.sectors[0].view
+        az, el = self.lut.view.pixel_to_direction_fast(*self.b)
+        return math.hypot(
+            wrap_angle_rad(float(az) - start.azimuth_rad), float(el) - start.altitude_rad
+        )
+
     def _sweep(self, image, stamp_s: float, bands) -> bool:
         """This frame's part of the sweep all around (wide_search.py): whether it re-locked
         (then tracking, the sweep done). Its best peak is kept as _sweep_rho."""
@@ -1571,8 +1588,9 @@ class TemplateTracker:
         return True
 
     def _new_wide_search(self, stamp_s: float) -> WideSearch:
-        """The sweep's sector tables, about where the target was last seen (built once
-        per wide search, and kept while it goes on)."""
+        """The sweep's sector tables, about the prediction (made when a recovery's or a
+        wide search's sweep starts, kept while it goes on; each sector's maps are made the
+        first time it is searched)."""
         az0, el0 = (float(v) for v in ray_to_direction(self.lut.view.pixel_to_ray(self.b)))
         return self._new_sweep(az0, el0, self._scale(), stamp_s)
 

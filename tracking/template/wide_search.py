@@ -1,7 +1,7 @@
-"""The tracker's wide search: after recovering has failed for a while (the vehicle
-stopped), the template is searched for all around, one small window per 20 deg sector
-of azimuth at the lost target's elevation, by normalised correlation; a third of the
-sectors a frame, nearest the start first, besides the one the search started in.
+"""The tracker's sweep: one small window per 20 deg sector of azimuth at the lost
+target's elevation, searched by normalised correlation, nearest the start first: the
+five nearest while recovering (the vehicle on its way), all around in the wide search
+(the vehicle stopped), a share of them a frame besides the one the sweep started in.
 
 The sectors' lookup tables are built once, the first time each is searched, sampled at
 the template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
@@ -77,7 +77,7 @@ class WideSearch:
     ) -> None:
         self.since_s = since_s
         self.scale = scale
-        self._next = 0  # the next of the other sectors to search
+        self.next_sector = 0  # the next of the other sectors to search
         half_sector = math.radians(sector_deg) / 2
         nx, ny = n
         w = int(math.ceil(2 * view.f * math.tan(half_sector) / scale)) + nx + 2
@@ -110,8 +110,8 @@ class WideSearch:
         frames, so that a frame's time stays bounded; the start's sector first."""
         rest = self.sectors[1:nearest]
         m = math.ceil(len(rest) / frames)
-        take = [rest[(self._next + j) % len(rest)] for j in range(m)] if rest else []
-        self._next = (self._next + m) % max(len(rest), 1)
+        take = [rest[(self.next_sector + j) % len(rest)] for j in range(m)] if rest else []
+        self.next_sector = (self.next_sector + m) % max(len(rest), 1)
         searched = self.sectors[:1] + take
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
