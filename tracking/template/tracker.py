@@ -157,6 +157,7 @@ RECOVERY_SWEEP_SECTORS = 5  # ... over the sectors nearest the target (0, +-20, 
 # centres: +-50 deg at wide_sector_deg = 20)
 RECOVERY_SWEEP_FRAMES = 2  # ... the start's each frame, the others over this many frames
 SCAN_TABLES_KEEP_DEG = 1.0  # the look-alike scan's sector tables serve while it moved less
+SECTOR_SCAN_S = 4.0  # the look-alike scan searches the sectors beside the target this often
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
@@ -280,6 +281,7 @@ class TemplateTracker:
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._wide: WideSearch | None = None
         self._scan_tables: tuple | None = None  # ((az, el, scale), tables) of the last scan
+        self._sector_scan_s = -math.inf  # when the look-alike scan last searched the sectors
         self._sweep_rho = 0.0  # the last sweep's candidate's peak (or its best)
         self._sweep_residual = math.inf  # ... and the candidate's fit, when it re-locked
         self._lookalikes: list[tuple[float, float, float]] = []  # d az, d el rad; seen at s
@@ -744,11 +746,16 @@ class TemplateTracker:
             az, el = self.lut.view.pixel_to_direction_fast(*px)
             found.append((wrap_angle_rad(az - az0), el - el0, stamp_s))
             score[((xx - (loc[0] - R)) ** 2 + (yy - (loc[1] - R)) ** 2) <= own * own] = -1.0
-        # the sectors beside the target's (its own is the local scan's): a sector's best
-        # peak, one per sector (tables made about the target now, kept for the next scan
-        # while it has moved less than SCAN_TABLES_KEEP_DEG)
-        sectors = self._scan_sectors(az0, el0, s, stamp_s)
-        found_beside = sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1)[1:]
+        # the sectors beside the target's (its own is the local scan's), at the first
+        # scan and then at most every SECTOR_SCAN_S (within LOOKALIKE_MEMORY_S, so what
+        # they found stays remembered; a scan frame with them takes 6-8 ms): a sector's
+        # best peak, one per sector (tables made about the target now, kept for the next
+        # scan while it has moved less than SCAN_TABLES_KEEP_DEG)
+        found_beside = []
+        if stamp_s - self._sector_scan_s >= SECTOR_SCAN_S:
+            self._sector_scan_s = stamp_s
+            sectors = self._scan_sectors(az0, el0, s, stamp_s)
+            found_beside = sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1)[1:]
         for rho, sector, loc in found_beside:
             if rho < WIDE_MIN_CORRELATION:  # (what the sweep would align)
                 continue
