@@ -24,8 +24,9 @@ samples) to view pixels: W(x) = A x + b. Each cycle:
    passing one that is not clean (BAND_MAX_LEFT); a match is never claimed while an
    occluder covers the designated centre, nor a box whose shape is far from the first
    box's (MAX_ASPECT), nor a re-lock that fits worse than the target did;
-7. a rejected frame keeps the prediction; after RECOVERY_SWEEP_AFTER_S the five 20 deg
-   sectors about it are searched as well (+-50 deg: the look-alike scan's reach), and after
+7. a rejected frame keeps the prediction; after RECOVERY_SWEEP_AFTER_S the four 20 deg
+   sectors beside it are searched as well (to +-50 deg: the look-alike scan's reach; the
+   recovery's own search covers the one about the prediction), and after
    `recover_for_s` without success the tracker searches 360 deg in 20 deg sectors
    with the vehicle stopped (wide search), then gives up (lost);
 8. the template is re-cut at its reference size, centred on the designated point, when
@@ -80,7 +81,7 @@ from tracking.template.warp import (
     shape_step,
     turned,
 )
-from tracking.template.wide_search import WideSearch
+from tracking.template.wide_search import SWEEP_FRAMES, WideSearch
 from tracking.views import (
     ViewBank,
     ViewLUT,
@@ -755,7 +756,9 @@ class TemplateTracker:
         if stamp_s - self._sector_scan_s >= SECTOR_SCAN_S:
             self._sector_scan_s = stamp_s
             sectors = self._scan_sectors(az0, el0, s, stamp_s)
-            found_beside = sectors.peaks(image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1)[1:]
+            found_beside = sectors.peaks(
+                image, self.T_u8, RECOVERY_SWEEP_SECTORS, frames=1, with_start=False
+            )
         for rho, sector, loc in found_beside:
             if rho < WIDE_MIN_CORRELATION:  # (what the sweep would align)
                 continue
@@ -1534,9 +1537,12 @@ class TemplateTracker:
         if bands and centre is not None:
             image = suppress_blooming(image, *centre, None, bands)
         # recovering, the vehicle on its way: only as far as the look-alike scan reaches,
-        # over two frames (a recovery frame's time stays near a tracking frame's)
-        recovering = self.status == RECOVERING
-        near = (RECOVERY_SWEEP_SECTORS, RECOVERY_SWEEP_FRAMES) if recovering else (None,)
+        # over two frames, and not the start's sector, which the recovery's own search
+        # about the prediction (+-64 px, +-20 deg) covers
+        if self.status == RECOVERING:
+            near = (RECOVERY_SWEEP_SECTORS, RECOVERY_SWEEP_FRAMES, False)
+        else:
+            near = (None, SWEEP_FRAMES, True)
         rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8, *near))
         self._sweep_rho, self._sweep_residual = float(rho), math.inf
         if sector is None:

@@ -103,16 +103,18 @@ class WideSearch:
         template_u8: np.ndarray,
         nearest: int | None = None,
         frames: int = SWEEP_FRAMES,
+        with_start: bool = True,
     ) -> list[tuple]:
         """(rho, sector, loc) of the correlation peaks in a (debloomed) camera image of the
-        sector holding the search's start and of the next 1/frames of the others (all
-        of them, or the `nearest` - 1 nearest the start): a whole sweep takes `frames`
-        frames, so that a frame's time stays bounded; the start's sector first."""
+        sector holding the search's start (unless not `with_start`: a search about the
+        start covers it) and of the next 1/frames of the others (all of them, or the
+        `nearest` - 1 nearest the start): a whole sweep takes `frames` frames, so that a
+        frame's time stays bounded; the start's sector first."""
         rest = self.sectors[1:nearest]
         m = math.ceil(len(rest) / frames)
         take = [rest[(self.next_sector + j) % len(rest)] for j in range(m)] if rest else []
         self.next_sector = (self.next_sector + m) % max(len(rest), 1)
-        searched = self.sectors[:1] + take
+        searched = (self.sectors[:1] if with_start else []) + take
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
         for sector in searched:
