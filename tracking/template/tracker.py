@@ -861,13 +861,11 @@ class TemplateTracker:
         clean with no bar) it is the last so measured, for NOISE_MEMORY_S: a camera's noise
         outlasts a loss, and a re-lock in it must not wait for a peak that the noise keeps
         under rho_min."""
-        ref = (bar, self._bar_noise)
+        noise = self._bar_noise
         if len(self._residuals) < NOISE_MIN_FIXES or not math.isfinite(bar):
             bar, noise, when = self._noise_ref
             if self._now - when > NOISE_MEMORY_S:
                 return False
-            ref = (bar, noise)
-        bar, noise = ref
         if not math.isfinite(bar):
             return False
         louder = 1.0
