@@ -1,7 +1,8 @@
 """The tracker's sweep: one small window per 20 deg sector of azimuth at the lost
 target's elevation, searched by normalised correlation, nearest the start first: the
-five nearest while recovering (the vehicle on its way), all around in the wide search
-(the vehicle stopped), a share of them a frame besides the one the sweep started in.
+four beside the start's while recovering (the vehicle on its way; the recovery's own
+search covers the start's), all around in the wide search (the vehicle stopped), a
+share of them a frame besides the one the sweep started in.
 
 The sectors' lookup tables are built once, the first time each is searched, sampled at
 the template's own spacing, so that each sweep is a remap and a matchTemplate per sector.
