@@ -30,6 +30,10 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lo
     # its centre still hidden for 4 frames: the sweep while recovering must not take it
     # at a poorer fit than the recovery would (it did, at 0.34: false lock 0.093)
     "pole_weave_camera": (12.5, 0.8, 0.02),
+    # a walker creeps over the coffee poster in a weave of blurred turns, whose residuals
+    # keep every fix clean: averaged and re-cut into the template a little at a time, it
+    # was followed (false lock 0.27, never re-found) until the first template's check
+    "turn_blur_coffee": (7.0, 0.9, 0.02),
 }
 
 

@@ -873,6 +873,54 @@ def test_an_occluders_band_is_found_in_columns_then_in_rows_over_the_seen_sample
     assert share == pytest.approx(8 / 18)
 
 
+def _walker(img, x0, x1):
+    """img with a textured walker (gravel, as the scenarios' walkers) over columns x0..x1."""
+    gravel = cv2.imread(str(TEXTURE_DIR / "gravel.png"), cv2.IMREAD_GRAYSCALE)
+    out = img.copy()
+    out[:, x0:x1] = cv2.resize(gravel, (W, H))[:, x0:x1]
+    return out
+
+
+def test_the_first_template_sees_a_walker_across_the_patch_but_not_a_blur():
+    """The first template's error at the tracked warp has a band where a walker stands
+    across the box (its left 12 of 40 px: 0.3 of the columns), and none where the whole
+    patch is smeared by a turn's blur (an error spread over all the detail): the check
+    that keeps a walker out of the template leaves a blurred turn's updates alone."""
+    img = scene()
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    aff = np.eye(3)
+    aff[:2, :2], aff[:2, 2] = t.A @ t.D, t.b
+    origin = np.zeros(2)
+
+    def share(im):
+        return t._first.occluded_share(im.astype(np.float32), origin, aff, t.P, t.n)
+
+    assert share(img) == 0.0
+    assert share(_walker(img, 100, 142)) >= 0.25
+    blurred = cv2.filter2D(img, -1, np.full((1, 7), 1 / 7))  # 7 px of smear across
+    assert share(blurred) == 0.0
+
+
+def test_a_patch_with_a_walker_the_first_template_sees_goes_into_the_template_in_no_way():
+    """A fix at residual 0.15 with a walker over the box's left 0.3: neither re-cut
+    (though one is due) nor averaged (REFUSED); a clean fix (0.05) is left to the usual
+    rules, and so is the same fix on the walkerless patch."""
+    t, lut = tracker()
+    t.start(scene(), lut, (130, 80, 40, 40))
+    t.A = t.A * 1.5  # grown past SRmax (the target nearer): a re-cut is due
+    img = warp_about(scene(), 1.5 * np.eye(2), (149.5, 99.5), np.zeros(2))
+    origin = np.zeros(2)
+    walked = _walker(img, 100, 138).astype(np.float32)  # the box is 120..180 now
+    clear = img.astype(np.float32)
+    assert t._maybe_recut(walked, walked, origin, 0.1, walked, 0.15) == "refused"
+    cuts = t.recuts
+    assert t._maybe_recut(clear, clear, origin, 0.1, clear, 0.15) == "cut"
+    assert t.recuts == cuts + 1
+    t.A = t.A * 1.01  # (no cut due now)
+    assert t._maybe_recut(walked, walked, origin, 0.2, walked, 0.05) == "no cut"
+
+
 def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():
     """As the creeping pole, lying: a textured crate rises over the template's lower
     rows, 2 px a frame (the vehicle nearing a low obstacle before the target). The rows

@@ -105,6 +105,16 @@ class FirstTemplate:
             return None
         return P_rest
 
+    def occluded_share(self, roi, origin, aff: np.ndarray, P: np.ndarray, n) -> float:
+        """The share of the first template's columns (or rows) that an occluder's band
+        covers in its error at the tracked warp (aff after P; roi as for align), 0 when
+        none stands out. A template updated frame by frame takes in what creeps across
+        the target a little at a time, and then fits it well; the first template never
+        saw it, so it stands out in this error however well the updated one fits."""
+        e = self._error(roi, origin, aff, P, n)
+        found = None if e is None else occluder_mask(e)
+        return 0.0 if found is None else found[1]
+
     def _error(self, roi, origin, aff, P, n, keep=None) -> np.ndarray | None:
         """The normalised error at P: over every sample (ny, nx), or over those in keep
         (flat), both sides normalised over them."""

@@ -122,6 +122,13 @@ BIG_STEP_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
 # a patch that matches worse than this (something across it) is neither cut as the new
 # template nor lets the first template correct the box: either would carry what is across
 RESHAPE_MAX_RESIDUAL = 0.3
+# a patch fitted at a residual of at least this goes into the template in no way (neither
+# re-cut nor averaged) when the first template's error has an occluder's band over at
+# least FIRST_BAND_SHARE of its columns (rows): see FirstTemplate.occluded_share. Under
+# it the fit is clean enough that nothing is arriving; a close target's first template,
+# cut metres away, differs from it in bands of its own (fitted at residuals of 0.001-0.06)
+FIRST_CHECK_RESIDUAL = 0.1
+FIRST_BAND_SHARE = 0.15
 # a fix is clean when its residual is within this of the recent clean ones (ratio x their
 # median + margin): one above it has something new across the target (an occluder
 # arriving), which shrinks or shifts the fit; its size neither measures the approach nor
@@ -590,7 +597,7 @@ class TemplateTracker:
                 cut = (
                     NO_CUT
                     if residual > RESHAPE_MAX_RESIDUAL
-                    else self._maybe_recut(raw, roi, origin, stamp_s, image)
+                    else self._maybe_recut(raw, roi, origin, stamp_s, image, residual)
                 )
                 if cut == NO_CUT:
                     self._average_template(roi, origin)
@@ -1180,12 +1187,19 @@ class TemplateTracker:
         origin: np.ndarray,
         stamp_s: float,
         image: np.ndarray,
+        residual: float,
     ) -> str:
         """Re-cut at the reference size, same centre, when size or shape drifted too far:
         from `raw` (view pixels from origin), unless an occluder's band stands across the
         patch in `roi` (raw low-passed at the warp's scale) or its shape is far from the
         first box's (either would be cut into the template, and followed from then on).
-        CUT, NO_CUT (none due, or the cut had too little texture) or REFUSED."""
+        CUT, NO_CUT (none due, or the cut had too little texture) or REFUSED; REFUSED
+        too, cut due or not, when the patch (fitted at `residual`) has something across
+        it that the first template sees: then nothing of it goes into the template (a
+        walker averaged in a little at a time is then followed, in a blurred weave
+        whose residuals keep every fix clean)."""
+        if residual >= FIRST_CHECK_RESIDUAL and self._first_sees_occluder(roi, origin):
+            return REFUSED
         p = self.params
         sx, sy = self._axis_scales()
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
@@ -1233,6 +1247,14 @@ class TemplateTracker:
         self._correct_drift(image)
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
         return CUT
+
+    def _first_sees_occluder(self, roi: np.ndarray, origin: np.ndarray) -> bool:
+        """Whether the first template, at the tracked warp, has an occluder's band over
+        FIRST_BAND_SHARE of it or more (roi: the window, low-passed at the warp's scale)."""
+        aff = np.eye(3)
+        aff[:2, :2], aff[:2, 2] = self.A @ self.D, self.b
+        share = self._first.occluded_share(roi, origin, aff, self.P, self.n)
+        return share >= FIRST_BAND_SHARE
 
     def _correct_drift(self, image: np.ndarray) -> None:
         """Align the first template over the whole designated box, from where the re-cuts
