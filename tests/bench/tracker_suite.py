@@ -67,6 +67,8 @@ TUNE = [
     "turn_blur_coffee",
     "turn_blur_astronaut",
     "turn_blur_chelsea",
+    "quad_hidden_coffee",
+    "pole_turn_rocket",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))

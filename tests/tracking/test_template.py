@@ -309,6 +309,29 @@ def test_a_target_carried_beyond_the_recoverys_reach_is_found_while_recovering()
     assert abs(after[first].elevation_rad - el) < math.radians(0.3)
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_target_carried_off_and_neared_while_hidden_is_found_while_recovering(seed):
+    """As above, and 1.3 times larger when it shows (the vehicle drove on toward it), in
+    noise of 25 grey levels (a target of little detail: the scene blurred): the sweep's
+    peak, aligned from the template's size, must grow the warp by more than one frame's
+    step at a residual (0.2) that does not allow it; aligned from 1.3 times it too, it
+    re-locks on the frame after it shows, where it is (before: never)."""
+    img = cv2.GaussianBlur(scene(), (0, 0), 1.5)
+    t, lut = tracker()
+    t.start(img, lut, (80, 130, 40, 40))
+    wall = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+    for i in range(12):
+        assert t.update(wall, (1 + i) / 15).status != TRACKING
+    near = warp_about(img, 1.3 * np.eye(2), (99.5, 149.5), np.array([80.0, 0.0]))
+    rng = np.random.default_rng(seed)
+    after = [t.update(_noisy(rng, near, 25.0), (13 + i) / 15) for i in range(8)]
+    assert [st.status == TRACKING for st in after] == [False] + [True] * 7
+    az, el = lut.view.pixel_to_direction_fast(179.5, 149.5)
+    for st in after[1:]:
+        assert abs(st.azimuth_rad - az) < math.radians(0.4)
+        assert abs(st.elevation_rad - el) < math.radians(0.4)
+
+
 @pytest.mark.parametrize(("dx", "stretched"), [(80, False), (100, False), (100, True)])
 def test_a_copy_beyond_the_local_scan_is_not_taken_while_the_target_is_hidden(dx, stretched):
     """A copy of the poster 80 or 100 px (25 or 30 deg) beside the target, beyond the

@@ -167,6 +167,10 @@ RECOVERY_SWEEP_FRAMES = 2  # ... the start's each frame, the others over this ma
 SCAN_TABLES_KEEP_DEG = 1.0  # the look-alike scan's sector tables serve while it moved less
 SECTOR_SCAN_S = 4.0  # the look-alike scan searches the sectors beside the target this often
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
+# ... aligned from the template's size and from these times it (one the vehicle neared or
+# left while it was hidden: from 1.3 times its size the alignment's step to it is too big
+# to pass for one frame's), the start that fits best kept
+SWEEP_SCALES = (1.0, 1.3, 1.0 / 1.3)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
@@ -1577,15 +1581,22 @@ class TemplateTracker:
             )
         )
         saved = (self.A, self.b, self.lut)
-        # the template's own sampling (no re-cut here: the designated box D is kept)
-        self.A = np.eye(2) * s
+        # the template's own sampling (no re-cut here: the designated box D is kept), and
+        # the window for the largest start
+        self.A = np.eye(2) * (s * max(SWEEP_SCALES))
         self.lut = lut
-        self.b = lut.view.ray_to_pixel(ray)
+        self.b = start = lut.view.ray_to_pixel(ray)
         # a correlation peak is not enough: refine and pass the normal acceptance test
         R = self._search_samples(s)
         raw, origin = self._roi(self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2)
         roi = lowpass(raw, s)
-        residual = self._refine(roi, origin)
+        fits = []
+        for k in SWEEP_SCALES:
+            self.A, self.b = np.eye(2) * (s * k), start
+            r = self._refine(roi, origin)
+            if self._sane(r, np.eye(2) * (s * k)):
+                fits.append((r, self.A, self.b))
+        residual, self.A, self.b = min(fits, key=lambda f: f[0], default=(math.inf, *saved[:2]))
         # a peak under rho_min (the target turned or grown since, at the sweep's coarse
         # warp) must fit as well as a recovery's aligned re-lock; and, as there, a match
         # with an occluder's band over the designated centre is not claimed
@@ -1596,11 +1607,7 @@ class TemplateTracker:
         if rho < p.min_correlation:
             # ... whose aligned correlation (SSD = 2 - 2 rho) must reach rho_min, as there
             bar = min(bar, 2.0 * (1.0 - p.min_correlation))
-        if (
-            residual > bar
-            or not self._sane(residual, np.eye(2) * s)
-            or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1])
-        ):
+        if residual > bar or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1]):
             self.A, self.b, self.lut = saved
             return False
         self._a_hist = []
