@@ -69,6 +69,8 @@ TUNE = [
     "turn_blur_chelsea",
     "quad_hidden_coffee",
     "pole_turn_rocket",
+    "blur_pole_weave_camera",
+    "blur_van_turn_coffee",
 ]
 HELD_OUT_DIR = ROOT / "static" / "scenarios" / "held_out"
 HELD_OUT = sorted(p.stem for p in HELD_OUT_DIR.glob("*.json"))
