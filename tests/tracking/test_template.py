@@ -925,10 +925,27 @@ def test_the_first_template_sees_a_walker_across_the_patch_but_not_a_blur():
     assert share(blurred) == 0.0
 
 
+def test_the_first_template_is_looked_at_over_the_whole_grown_box():
+    """After re-cuts the template is the reference size and the designated box three
+    times it: the first template is sampled over the whole box, from the view (a second
+    reading found it read from the tracking window, whose replicated edges stood out as
+    a band of 0.15-0.29 on a clean target, and refused its updates); a walker over the
+    grown box's left third is still seen."""
+    t, lut = tracker()
+    t.start(scene(), lut, (130, 80, 40, 40))
+    t.D = 3.0 * t.D  # (A at the reference size, as after a re-cut)
+    near = warp_about(scene(), 3.0 * np.eye(2), (149.5, 99.5), np.zeros(2))
+    assert not t._first_sees_occluder(near)
+    assert t._first_sees_occluder(_walker(near, 60, 130))  # the box is 90..210
+
+
 def test_a_patch_with_a_walker_the_first_template_sees_goes_into_the_template_in_no_way():
-    """A fix at residual 0.15 with a walker over the box's left 0.3: neither re-cut
-    (though one is due) nor averaged (REFUSED); a clean fix (0.05) is left to the usual
-    rules, and so is the same fix on the walkerless patch."""
+    """A walker taken into the template (as averaging in a blurred weave takes one in, a
+    little at a time) fits it, and no band shows in the template's own error: a fix at
+    residual 0.15 with no re-cut due is REFUSED (nothing of it is averaged in either),
+    since the first template sees the walker; a clean fix (0.05), and one on the
+    walkerless patch, are left to the usual rules; a re-cut due on the walkerless patch
+    is made."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
     t.A = t.A * 1.5  # grown past SRmax (the target nearer): a re-cut is due
@@ -936,12 +953,14 @@ def test_a_patch_with_a_walker_the_first_template_sees_goes_into_the_template_in
     origin = np.zeros(2)
     walked = _walker(img, 100, 138).astype(np.float32)  # the box is 120..180 now
     clear = img.astype(np.float32)
-    assert t._maybe_recut(walked, walked, origin, 0.1, walked, 0.15) == "refused"
     cuts = t.recuts
     assert t._maybe_recut(clear, clear, origin, 0.1, clear, 0.15) == "cut"
     assert t.recuts == cuts + 1
-    t.A = t.A * 1.01  # (no cut due now)
+    t._cut_template(walked, origin)  # the walker in the template (no re-cut due now)
+    assert t._occluder(walked, origin)[0] is None
+    assert t._maybe_recut(walked, walked, origin, 0.2, walked, 0.15) == "refused"
     assert t._maybe_recut(walked, walked, origin, 0.2, walked, 0.05) == "no cut"
+    assert t._maybe_recut(clear, clear, origin, 0.2, clear, 0.15) == "no cut"
 
 
 def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():

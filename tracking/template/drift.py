@@ -84,12 +84,7 @@ class FirstTemplate:
         e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n, seen)
         if e is None:
             return None
-        if seen is None:
-            found = occluder_mask(e)
-        else:  # the error over the seen samples, in place, for the band's columns
-            img = np.zeros(nx * ny)
-            img[seen] = e
-            found = occluder_mask(img.reshape(ny, nx), seen.reshape(ny, nx))
+        found = _band(e, n, seen)
         if found is None:
             return None if mean_square(e) > max_residual else P_whole
         covered, share = found
@@ -105,14 +100,17 @@ class FirstTemplate:
             return None
         return P_rest
 
-    def occluded_share(self, roi, origin, aff: np.ndarray, P: np.ndarray, n) -> float:
-        """The share of the first template's columns (or rows) that an occluder's band
-        covers in its error at the tracked warp (aff after P; roi as for align), 0 when
-        none stands out. A template updated frame by frame takes in what creeps across
-        the target a little at a time, and then fits it well; the first template never
-        saw it, so it stands out in this error however well the updated one fits."""
-        e = self._error(roi, origin, aff, P, n)
-        found = None if e is None else occluder_mask(e)
+    def occluded_share(
+        self, roi, origin, aff: np.ndarray, P: np.ndarray, n, seen: np.ndarray | None = None
+    ) -> float:
+        """The share of the first template's columns (or rows) in the view that an
+        occluder's band covers in its error at the tracked warp (aff after P; roi, origin
+        and seen as for align), 0 when none stands out. A template updated frame by frame
+        takes in what creeps across the target a little at a time, and then fits it well;
+        the first template never saw it, so it stands out in this error however well the
+        updated one fits."""
+        e = self._error(roi, origin, aff, P, n, seen)
+        found = None if e is None else _band(e, n, seen)
         return 0.0 if found is None else found[1]
 
     def _error(self, roi, origin, aff, P, n, keep=None) -> np.ndarray | None:
@@ -159,6 +157,17 @@ class FirstTemplate:
             if np.abs(dp).max() < 1e-4:
                 break
         return P
+
+
+def _band(e: np.ndarray, n, seen: np.ndarray | None):
+    """occluder_mask of an error image: e (ny, nx) over every sample, or (flat) over the
+    seen samples ((nx * ny,) bool, row-major), put back in place for the band's columns."""
+    if seen is None:
+        return occluder_mask(e)
+    nx, ny = n
+    img = np.zeros(nx * ny)
+    img[seen] = e
+    return occluder_mask(img.reshape(ny, nx), seen.reshape(ny, nx))
 
 
 def modest(before: np.ndarray, after: np.ndarray) -> bool:

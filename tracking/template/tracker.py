@@ -123,12 +123,16 @@ BIG_STEP_MAX_RESIDUAL = 0.1  # ... unless the reshaped warp fits this well
 # template nor lets the first template correct the box: either would carry what is across
 RESHAPE_MAX_RESIDUAL = 0.3
 # a patch fitted at a residual of at least this goes into the template in no way (neither
-# re-cut nor averaged) when the first template's error has an occluder's band over at
-# least FIRST_BAND_SHARE of its columns (rows): see FirstTemplate.occluded_share. Under
-# it the fit is clean enough that nothing is arriving; a close target's first template,
-# cut metres away, differs from it in bands of its own (fitted at residuals of 0.001-0.06)
+# re-cut nor averaged) when the first template's error over the designated box has an
+# occluder's band over at least FIRST_BAND_SHARE of its columns (rows): see
+# FirstTemplate.occluded_share. Under it the fit is clean enough that nothing is arriving
+# (and the look, a render of the whole box, is saved: 0.05 and 0 gave the same TUNE
+# figures). The share between 0.1 and 0.15 gave the same figures; any band refused the
+# updates a close target and a blurred turn need (quad_pole_rocket 0.845 -> 0.696,
+# turn_blur_astronaut 1.0 -> 0.834), and 0.2 let a crate be taken in (pole_weave_rocket,
+# false lock 0.74)
 FIRST_CHECK_RESIDUAL = 0.1
-FIRST_BAND_SHARE = 0.15
+FIRST_BAND_SHARE = 0.125
 # a fix is clean when its residual is within this of the recent clean ones (ratio x their
 # median + margin): one above it has something new across the target (an occluder
 # arriving), which shrinks or shifts the fit; its size neither measures the approach nor
@@ -167,9 +171,9 @@ RECOVERY_SWEEP_FRAMES = 2  # ... the start's each frame, the others over this ma
 SCAN_TABLES_KEEP_DEG = 1.0  # the look-alike scan's sector tables serve while it moved less
 SECTOR_SCAN_S = 4.0  # the look-alike scan searches the sectors beside the target this often
 WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-lock: above)
-# ... aligned from the template's size and from these times it (one the vehicle neared or
-# left while it was hidden: from 1.3 times its size the alignment's step to it is too big
-# to pass for one frame's), the start that fits best kept
+# ... aligned from the template's size and from these times it, the best fit kept: a
+# target the vehicle neared (or left) while it was hidden, 1.3 times the template's size,
+# is too big a step from the template's own to pass for one frame's
 SWEEP_SCALES = (1.0, 1.3, 1.0 / 1.3)
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
@@ -1202,7 +1206,7 @@ class TemplateTracker:
         it that the first template sees: then nothing of it goes into the template (a
         walker averaged in a little at a time is then followed, in a blurred weave
         whose residuals keep every fix clean)."""
-        if residual >= FIRST_CHECK_RESIDUAL and self._first_sees_occluder(roi, origin):
+        if residual >= FIRST_CHECK_RESIDUAL and self._first_sees_occluder(image):
             return REFUSED
         p = self.params
         sx, sy = self._axis_scales()
@@ -1252,13 +1256,47 @@ class TemplateTracker:
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
         return CUT
 
-    def _first_sees_occluder(self, roi: np.ndarray, origin: np.ndarray) -> bool:
-        """Whether the first template, at the tracked warp, has an occluder's band over
-        FIRST_BAND_SHARE of it or more (roi: the window, low-passed at the warp's scale)."""
-        aff = np.eye(3)
-        aff[:2, :2], aff[:2, 2] = self.A @ self.D, self.b
-        share = self._first.occluded_share(roi, origin, aff, self.P, self.n)
+    def _first_sees_occluder(self, image: np.ndarray) -> bool:
+        """Whether the first template, at the tracked warp over the whole designated box,
+        has an occluder's band over FIRST_BAND_SHARE of it (of its part in the view) or
+        more; not when under DRIFT_MIN_SEEN of it is in the view."""
+        footprint = self._first_footprint(image)
+        if footprint is None:
+            return False
+        roi, origin, aff, seen = footprint
+        share = self._first.occluded_share(roi, origin, aff, self.P, self.n, seen)
         return share >= FIRST_BAND_SHARE
+
+    def _first_footprint(self, image: np.ndarray):
+        """Where the first template is at the tracked warp: the view's pixels about the
+        whole designated box (from the debloomed camera image, low-passed at the first
+        template's sampling there) and their origin, the affine warp (3 x 3) the first
+        template's homography P follows, and the samples in the view ((nx * ny,) bool,
+        row-major; None when all are). None when under DRIFT_MIN_SEEN of them are: a box
+        reaching out of the view (a target that fills it, close by) is taken over the
+        samples the view holds when they are most of the box."""
+        AD = self.A @ self.D
+        aff = np.eye(3)
+        aff[:2, :2], aff[:2, 2] = AD, self.b
+        hx, hy = self.half
+        pad = 1 + 4 / max(hx, hy)  # about 4 samples
+        H = self._first.to_view(aff, self.P)
+        c = apply_homography(H, centred_corners(hx * pad, hy * pad))
+        view = self.lut.view
+        x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
+        x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
+        seen = None
+        if x0 < 0 or y0 < 0 or x1 > view.width or y1 > view.height:
+            xs, ys = self._grid()
+            at = apply_homography(H, np.column_stack([xs.reshape(-1), ys.reshape(-1)]))
+            seen = view.contains(at)
+            if seen.mean() < DRIFT_MIN_SEEN:
+                return None
+            seen = None if seen.all() else seen  # (only the padding reached out)
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, view.width), min(y1, view.height)
+        rect = (x0, y0, x1, y1)
+        raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
+        return lowpass(raw, math.sqrt(abs(np.linalg.det(AD)))), origin, aff, seen
 
     def _correct_drift(self, image: np.ndarray) -> None:
         """Align the first template over the whole designated box, from where the re-cuts
@@ -1271,45 +1309,20 @@ class TemplateTracker:
         image then holds the first template's detail), over the part of it in the view
         when that is most of it."""
         p = self.params
-        AD = self.A @ self.D
-        scale = math.sqrt(abs(np.linalg.det(AD)))
+        scale = math.sqrt(abs(np.linalg.det(self.A @ self.D)))
         if not p.correct_drift or scale < self.ref_scale * (1.0 + p.max_growth):
             return
+        footprint = self._first_footprint(image)
+        if footprint is None:
+            return
+        roi, origin, aff, seen = footprint
         first = self._first
-        aff = np.eye(3)
-        aff[:2, :2], aff[:2, 2] = AD, self.b
-        hx, hy = self.half
-        pad = 1 + 4 / max(hx, hy)  # about 4 samples
-        H = first.to_view(aff, self.P)
-        c = apply_homography(H, centred_corners(hx * pad, hy * pad))
-        view = self.lut.view
-        x0, y0 = (int(math.floor(v)) - 1 for v in c.min(axis=0))
-        x1, y1 = (int(math.ceil(v)) + 2 for v in c.max(axis=0))
-        seen = None
-        if x0 < 0 or y0 < 0 or x1 > view.width or y1 > view.height:
-            # a box reaching out of the view (a target that fills it, close by): aligned
-            # over the samples the view holds, when they are most of the box
-            xs, ys = self._grid()
-            at = apply_homography(H, np.column_stack([xs.reshape(-1), ys.reshape(-1)]))
-            seen = view.contains(at)
-            if seen.mean() < DRIFT_MIN_SEEN:
-                return
-            seen = None if seen.all() else seen  # (only the padding reached out)
-            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, view.width), min(y1, view.height)
-        rect = (x0, y0, x1, y1)
-        raw, origin = self._roi_rect(self._debloomed(image, None, rect), rect)
         P = first.align(
-            lowpass(raw, scale),
-            origin,
-            aff,
-            self.P,
-            self.n,
-            p.affine_iterations,
-            RESHAPE_MAX_RESIDUAL,
-            seen,
+            roi, origin, aff, self.P, self.n, p.affine_iterations, RESHAPE_MAX_RESIDUAL, seen
         )
         if P is None:
             return
+        hx, hy = self.half
         after = apply_homography(first.to_view(aff, P), centred_corners(hx, hy))
         if not modest(self.designated_corners(), after):
             return
@@ -1596,7 +1609,10 @@ class TemplateTracker:
             r = self._refine(roi, origin)
             if self._sane(r, np.eye(2) * (s * k)):
                 fits.append((r, self.A, self.b))
-        residual, self.A, self.b = min(fits, key=lambda f: f[0], default=(math.inf, *saved[:2]))
+        if not fits:
+            self.A, self.b, self.lut = saved
+            return False
+        residual, self.A, self.b = min(fits, key=lambda f: f[0])
         # a peak under rho_min (the target turned or grown since, at the sweep's coarse
         # warp) must fit as well as a recovery's aligned re-lock; and, as there, a match
         # with an occluder's band over the designated centre is not claimed
