@@ -935,17 +935,17 @@ def test_the_first_template_is_looked_at_over_the_whole_grown_box():
     t.start(scene(), lut, (130, 80, 40, 40))
     t.D = 3.0 * t.D  # (A at the reference size, as after a re-cut)
     near = warp_about(scene(), 3.0 * np.eye(2), (149.5, 99.5), np.zeros(2))
-    assert not t._first_sees_occluder(near)
-    assert t._first_sees_occluder(_walker(near, 60, 130))  # the box is 90..210
+    assert not t._first_sees_occluder(near, 0.15)
+    assert t._first_sees_occluder(_walker(near, 60, 130), 0.15)  # the box is 90..210
 
 
 def test_a_patch_with_a_walker_the_first_template_sees_goes_into_the_template_in_no_way():
     """A walker taken into the template (as averaging in a blurred weave takes one in, a
-    little at a time) fits it, and no band shows in the template's own error: a fix at
-    residual 0.15 with no re-cut due is REFUSED (nothing of it is averaged in either),
+    little at a time) fits it, and no band shows in the template's own error. In noisy
+    frames, where patches are averaged in, a fix at residual 0.15 is not averaged in,
     since the first template sees the walker; a clean fix (0.05), and one on the
-    walkerless patch, are left to the usual rules; a re-cut due on the walkerless patch
-    is made."""
+    walkerless patch, are. A re-cut due on the walkerless patch is made, and one on a
+    patch with the walker is REFUSED."""
     t, lut = tracker()
     t.start(scene(), lut, (130, 80, 40, 40))
     t.A = t.A * 1.5  # grown past SRmax (the target nearer): a re-cut is due
@@ -954,13 +954,19 @@ def test_a_patch_with_a_walker_the_first_template_sees_goes_into_the_template_in
     walked = _walker(img, 100, 138).astype(np.float32)  # the box is 120..180 now
     clear = img.astype(np.float32)
     cuts = t.recuts
-    assert t._maybe_recut(clear, clear, origin, 0.1, clear, 0.15) == "cut"
+    assert t._maybe_recut(clear, clear, origin, 0.2, clear, 0.15) == "cut"
     assert t.recuts == cuts + 1
-    t._cut_template(walked, origin)  # the walker in the template (no re-cut due now)
+    t._cut_template(walked, origin)  # the walker in the template
     assert t._occluder(walked, origin)[0] is None
+    t._residuals = [(k / 15, 0.15, 0.0) for k in range(8)]  # noisy fixes: patches averaged
+    frames = t._T_frames
+    t._average_template(walked, origin, walked, 0.15)
+    assert t._T_frames == frames
+    t._average_template(walked, origin, walked, 0.05)
+    t._average_template(clear, origin, clear, 0.15)
+    assert t._T_frames == frames + 2
+    t.cut_size = tuple(v / 1.5 for v in t.cut_size)  # as though grown since: a re-cut due
     assert t._maybe_recut(walked, walked, origin, 0.2, walked, 0.15) == "refused"
-    assert t._maybe_recut(walked, walked, origin, 0.2, walked, 0.05) == "no cut"
-    assert t._maybe_recut(clear, clear, origin, 0.2, clear, 0.15) == "no cut"
 
 
 def test_a_crate_rising_over_the_lower_part_does_not_pull_the_box():

@@ -127,10 +127,11 @@ RESHAPE_MAX_RESIDUAL = 0.3
 # occluder's band over at least FIRST_BAND_SHARE of its columns (rows): see
 # FirstTemplate.occluded_share. Under it the fit is clean enough that nothing is arriving
 # (and the look, a render of the whole box, is saved: 0.05 and 0 gave the same TUNE
-# figures). The share between 0.1 and 0.15 gave the same figures; any band refused the
-# updates a close target and a blurred turn need (quad_pole_rocket 0.845 -> 0.696,
-# turn_blur_astronaut 1.0 -> 0.834), and 0.2 let a crate be taken in (pole_weave_rocket,
-# false lock 0.74)
+# figures); nor over RESHAPE_MAX_RESIDUAL, where no re-cut is made and the averaging goes
+# on as it was (refusing it there too: pole_weave_rocket false lock 0.009 -> 0.026). A
+# share of 0.1 to 0.15 gave the same figures; any band refused the updates a close target
+# and a blurred turn need (quad_pole_rocket 0.845 -> 0.696, turn_blur_astronaut 1.0 ->
+# 0.834), and 0.2 let a crate be taken in (pole_weave_rocket, false lock 0.74)
 FIRST_CHECK_RESIDUAL = 0.1
 FIRST_BAND_SHARE = 0.125
 # a fix is clean when its residual is within this of the recent clean ones (ratio x their
@@ -340,18 +341,23 @@ class TemplateTracker:
         self._cut_view = self.lut.view
         self._cut_off_axis = _off_axis_rad(self._window_extent(0.0), self.lut.view)
 
-    def _average_template(self, roi: np.ndarray, origin: np.ndarray) -> None:
+    def _average_template(
+        self, roi: np.ndarray, origin: np.ndarray, image: np.ndarray, residual: float
+    ) -> None:
         """A template cut from one frame holds that frame's noise, and matches the next
         noisy frame the worse for it: in noisy frames (the clean fixes' residual at least
         AVERAGE_MIN_RESIDUAL), the template becomes the mean of its cut and the next clean
         aligned patches, AVERAGE_FRAMES in all, each brought to the cut's grey levels (a
-        frame of high gain would outweigh the others)."""
+        frame of high gain would outweigh the others); not a patch (fitted at `residual`)
+        that the first template sees something across, in the camera `image`."""
         if self._T_frames >= AVERAGE_FRAMES:
             return
         recent = [r for _, r, _ in self._residuals]
         if not recent or statistics.median(recent) < AVERAGE_MIN_RESIDUAL:
             # frames this clean gain nothing, and every patch added carries its alignment's
             # error into the template (a turn's blur biases it the turn's way)
+            return
+        if self._first_sees_occluder(image, residual):
             return
         nx, ny = self.n
         patch = self._sample(roi, origin, nx + 2, ny + 2).astype(np.float64)
@@ -608,7 +614,7 @@ class TemplateTracker:
                     else self._maybe_recut(raw, roi, origin, stamp_s, image, residual)
                 )
                 if cut == NO_CUT:
-                    self._average_template(roi, origin)
+                    self._average_template(roi, origin, image, residual)
                 if cut != CUT:  # (refused: nothing of this patch goes into the template)
                     self._since_drift += 1
                     if self._since_drift >= DRIFT_EVERY:
@@ -1202,12 +1208,8 @@ class TemplateTracker:
         patch in `roi` (raw low-passed at the warp's scale) or its shape is far from the
         first box's (either would be cut into the template, and followed from then on).
         CUT, NO_CUT (none due, or the cut had too little texture) or REFUSED; REFUSED
-        too, cut due or not, when the patch (fitted at `residual`) has something across
-        it that the first template sees: then nothing of it goes into the template (a
-        walker averaged in a little at a time is then followed, in a blurred weave
-        whose residuals keep every fix clean)."""
-        if residual >= FIRST_CHECK_RESIDUAL and self._first_sees_occluder(image):
-            return REFUSED
+        too when the patch (fitted at `residual`) has something across it that the
+        first template sees (see _first_sees_occluder)."""
         p = self.params
         sx, sy = self._axis_scales()
         rx, ry = sx / self.cut_size[0] - 1.0, sy / self.cut_size[1] - 1.0
@@ -1238,6 +1240,8 @@ class TemplateTracker:
             return REFUSED
         if self._occluder(roi, origin)[0] is not None:
             return REFUSED
+        if self._first_sees_occluder(image, residual):
+            return REFUSED
         A_old = self.A
         self.A = np.eye(2) * self.ref_scale
         try:
@@ -1256,10 +1260,18 @@ class TemplateTracker:
         self.size_history.append(SizeEvent(stamp_s, *self._designated_size(), event))
         return CUT
 
-    def _first_sees_occluder(self, image: np.ndarray) -> bool:
-        """Whether the first template, at the tracked warp over the whole designated box,
-        has an occluder's band over FIRST_BAND_SHARE of it (of its part in the view) or
-        more; not when under DRIFT_MIN_SEEN of it is in the view."""
+    def _first_sees_occluder(self, image: np.ndarray, residual: float) -> bool:
+        """Whether a patch fitted at `residual` (FIRST_CHECK_RESIDUAL to
+        RESHAPE_MAX_RESIDUAL) has
+        something across it that the first template sees: at the tracked warp over the
+        whole designated box, an occluder's band over FIRST_BAND_SHARE of it (of its part
+        in the view) or more; not when under DRIFT_MIN_SEEN of it is in the view. Then
+        nothing of the patch goes into the template, neither re-cut nor averaged: a
+        template updated frame by frame takes in a walker a little at a time (in a blurred
+        weave, whose residuals keep every fix clean), and then follows it. Looked at only
+        where the patch would go in (a render of the whole box)."""
+        if not FIRST_CHECK_RESIDUAL <= residual <= RESHAPE_MAX_RESIDUAL:
+            return False  # (over it no re-cut is made, and the averaging is as it was)
         footprint = self._first_footprint(image)
         if footprint is None:
             return False
