@@ -79,7 +79,6 @@ class FirstTemplate:
         the rest then matches better than the whole box did (the band carried the error;
         the kept samples' own fit would always do better on them than the whole box's
         fit)."""
-        nx, ny = n
         P_whole = self._refine(roi, origin, aff, P, n, iterations, seen, projective=True)
         e = None if P_whole is None else self._error(roi, origin, aff, P_whole, n, seen)
         if e is None:

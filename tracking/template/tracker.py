@@ -1262,10 +1262,10 @@ class TemplateTracker:
 
     def _first_sees_occluder(self, image: np.ndarray, residual: float) -> bool:
         """Whether a patch fitted at `residual` (FIRST_CHECK_RESIDUAL to
-        RESHAPE_MAX_RESIDUAL) has
-        something across it that the first template sees: at the tracked warp over the
-        whole designated box, an occluder's band over FIRST_BAND_SHARE of it (of its part
-        in the view) or more; not when under DRIFT_MIN_SEEN of it is in the view. Then
+        RESHAPE_MAX_RESIDUAL) has something across it that the first template sees: at
+        the tracked warp over the whole designated box, an occluder's band over
+        FIRST_BAND_SHARE of it (of its part in the view) or more; not when under
+        DRIFT_MIN_SEEN of it is in the view. Then
         nothing of the patch goes into the template, neither re-cut nor averaged: a
         template updated frame by frame takes in a walker a little at a time (in a blurred
         weave, whose residuals keep every fix clean), and then follows it. Looked at only
