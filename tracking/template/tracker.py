@@ -1087,6 +1087,7 @@ class TemplateTracker:
         wide. band_now: what _occluder gives at the warp now, when the caller has it."""
         residual = rho = math.inf
         hidden = False  # whether the band reached the centre after either alignment
+        left_out = None  # the band the last alignment left out
         for k in range(3):  # the band where the alignment starts, where it ends, and at last
             found = band_now if k == 0 and band_now is not None else None
             bad, over_centre, share = found or self._occluder(roi, origin)
@@ -1098,7 +1099,12 @@ class TemplateTracker:
                 return residual, rho, hidden  # (nothing may stand across the final warp)
             if bad is None or share > MAX_OCCLUDED:
                 return None
+            if left_out is not None and np.array_equal(bad, left_out):
+                # the same band where the alignment ended: aligning again without it
+                # would start where it stands, and end there
+                return residual, rho, hidden
             residual, rho = self._refine_weighted(roi, origin, trust_roi, ~bad)
+            left_out = bad
             if not math.isfinite(residual):
                 return None
         return None
