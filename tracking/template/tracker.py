@@ -1271,11 +1271,11 @@ class TemplateTracker:
         RESHAPE_MAX_RESIDUAL) has something across it that the first template sees: at
         the tracked warp over the whole designated box, an occluder's band over
         FIRST_BAND_SHARE of it (of its part in the view) or more; not when under
-        DRIFT_MIN_SEEN of it is in the view. Then
-        nothing of the patch goes into the template, neither re-cut nor averaged: a
-        template updated frame by frame takes in a walker a little at a time (in a blurred
-        weave, whose residuals keep every fix clean), and then follows it. Looked at only
-        where the patch would go in (a render of the whole box)."""
+        DRIFT_MIN_SEEN of it is in the view. Then nothing of the patch goes into the
+        template, neither re-cut nor averaged: a template updated frame by frame takes in
+        a walker a little at a time (in a blurred weave, whose residuals keep every fix
+        clean), and then follows it. Looked at only where the patch would go in (a render
+        of the whole box)."""
         if not FIRST_CHECK_RESIDUAL <= residual <= RESHAPE_MAX_RESIDUAL:
             return False  # (over it no re-cut is made, and the averaging is as it was)
         footprint = self._first_footprint(image)
