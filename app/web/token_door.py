@@ -40,6 +40,7 @@ WRONG_WINDOW_S = 60.0
 COOL_OFF_S = 30.0
 MAX_CONNECTIONS = 256
 MAX_PER_ADDRESS = 64
+STOP_TIMEOUT_S = 2.0  # stop() waits this long for live connections to close
 log = logging.getLogger("omniteleop.door")
 
 FORM = """<!doctype html><html><head><meta charset="utf-8"><title>omniteleop</title></head>
@@ -142,6 +143,7 @@ class TokenDoor:
         self._per_address: dict[str, int] = defaultdict(int)
         self._wrong: dict[str, deque[float]] = defaultdict(deque)
         self._cooling: dict[str, float] = {}
+        self._live: set[asyncio.Task] = set()  # connections' handlers, closed on stop()
         self._loop = asyncio.new_event_loop()
         self._server = self._loop.run_until_complete(
             asyncio.start_server(
@@ -197,9 +199,17 @@ class TokenDoor:
             return
         self.open_connections += 1
         self._per_address[address] += 1
+        task = asyncio.current_task()
+        self._live.add(task)
         try:
             await self._serve(address, reader, writer)
+        except asyncio.CancelledError:
+            # stop(). A piped connection's ends are closed by the pipes' finally blocks,
+            # one still sending its head is closed here. Not re-raised: asyncio's stream
+            # callback (3.11) reports a cancelled handler as an error.
+            writer.close()
         finally:
+            self._live.discard(task)
             self.open_connections -= 1
             self._per_address[address] -= 1
             if not self._per_address[address]:
@@ -294,11 +304,19 @@ class TokenDoor:
             pass
 
     def stop(self) -> None:
+        """Stops listening and closes every live connection (each pipe's finally closes
+        both ends), so no page is left on a socket that nothing serves any more."""
+
         async def shut() -> None:
             self._server.close()
+            live = set(self._live)
+            for task in live:
+                task.cancel()
+            if live:
+                await asyncio.wait(live, timeout=STOP_TIMEOUT_S)
             await self._server.wait_closed()
 
         if self._loop.is_running():
-            asyncio.run_coroutine_threadsafe(shut(), self._loop).result(timeout=5)
+            asyncio.run_coroutine_threadsafe(shut(), self._loop).result(timeout=STOP_TIMEOUT_S + 3)
             self._loop.call_soon_threadsafe(self._loop.stop)
             self._thread.join(timeout=5)

@@ -5,6 +5,7 @@ malformed heads (hypothesis); no token in recordings."""
 
 from __future__ import annotations
 
+import asyncio
 import http.client
 import logging
 import socket
@@ -14,6 +15,7 @@ import time
 
 import pytest
 import viser
+import websockets.asyncio.client
 import websockets.exceptions
 import websockets.sync.client
 from hypothesis import HealthCheck, given, settings
@@ -121,15 +123,14 @@ def test_the_cookie_is_http_only_same_site_strict_and_secure_over_tls(door, inne
         tls_door.stop()
 
 
-def _ws(port, origin=None, cookie=TOKEN, scheme="ws", context=None):
+def _ws(port, origin=None, cookie=TOKEN):
     headers = {"Cookie": f"{COOKIE}={cookie}"} if cookie else {}
     return websockets.sync.client.connect(
-        f"{scheme}://127.0.0.1:{port}/",
+        f"ws://127.0.0.1:{port}/",
         subprotocols=[f"viser-v{viser.__version__}"],
         additional_headers=headers,
         origin=origin,
         open_timeout=5,
-        ssl=context,
     )
 
 
@@ -159,6 +160,20 @@ def _client_context(cert: str) -> ssl.SSLContext:
     return ctx
 
 
+async def _wss_first_message(port: int, context: ssl.SSLContext) -> tuple[str, bytes]:
+    """One WSS upgrade through the door and viser's first message. The asyncio client,
+    not the sync one: the sync client reads its TLS socket in a thread while the caller
+    writes, and Python's SSL sockets are not safe for that (under load about one upgrade
+    in twelve was lost, never reaching the door)."""
+    async with websockets.asyncio.client.connect(
+        f"wss://127.0.0.1:{port}/",
+        subprotocols=[f"viser-v{viser.__version__}"],
+        open_timeout=5,
+        ssl=context,
+    ) as ws:
+        return ws.subprotocol, await asyncio.wait_for(ws.recv(), 5)
+
+
 def test_tls_on_the_front_door_https_and_wss_and_no_plain_http(inner, tmp_path):
     cert, key = _certificate(tmp_path)
     d = TokenDoor(None, "127.0.0.1", 0, inner.get_port(), tls_context(cert, key))
@@ -166,8 +181,8 @@ def test_tls_on_the_front_door_https_and_wss_and_no_plain_http(inner, tmp_path):
         assert d.scheme == "https"
         r, body = _get(d.port, "/", context=_client_context(cert))
         assert r.status == 200 and body.lstrip().lower().startswith(b"<!doctype html>")
-        with _ws(d.port, cookie=None, scheme="wss", context=_client_context(cert)) as ws:
-            assert ws.subprotocol == f"viser-v{viser.__version__}" and ws.recv(timeout=5)
+        subprotocol, first = asyncio.run(_wss_first_message(d.port, _client_context(cert)))
+        assert subprotocol == f"viser-v{viser.__version__}" and first
         with socket.create_connection(("127.0.0.1", d.port), timeout=5) as s:
             s.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")  # plain HTTP on the TLS port
             s.settimeout(5)

@@ -3,6 +3,7 @@ behind it: plain HTTP and a real WebSocket handshake through it, with and withou
 
 import http.client
 import socket
+import time
 
 import pytest
 import viser
@@ -90,3 +91,28 @@ def test_request_heads_parse_or_are_refused():
     for bad in (b"GET /\r\n\r\n", b"GET / HTTP/1.1\r\nno colon here\r\n\r\n", b"\r\n\r\n"):
         with pytest.raises(ValueError):
             parse_head(bad)
+
+
+def test_stopping_the_door_closes_every_live_connection():
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    d = TokenDoor(None, "127.0.0.1", 0, server.get_port())
+    try:
+        ws = websockets.sync.client.connect(
+            f"ws://127.0.0.1:{d.port}/",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            open_timeout=5,
+        )
+        assert ws.recv(timeout=5)  # piped through to viser
+        half = socket.create_connection(("127.0.0.1", d.port), timeout=5)
+        half.sendall(b"GET / HTTP/1.1\r\n")  # a head still on its way
+        time.sleep(0.2)
+        d.stop()
+        with pytest.raises(websockets.exceptions.ConnectionClosed):
+            while True:
+                ws.recv(timeout=3)  # viser's messages up to the stop, then closed
+        assert half.recv(100) == b""  # closed, not left hanging
+        half.close()
+        assert not d._live
+    finally:
+        d.stop()
+        server.stop()
