@@ -523,6 +523,44 @@ def test_a_pole_across_part_of_the_target_is_left_out_not_a_loss():
     assert t2.update(_pole(moved, 147, 8), 1.0).status != TRACKING
 
 
+def _rock_pole(img, x0, width):
+    """img with an upright pole of rocks (gravel at half its contrast, a little brighter
+    than the poster's mean), width pixels wide from column x0."""
+    rocks = cv2.resize(cv2.imread(str(TEXTURE_DIR / "gravel.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+    rocks = np.clip((rocks.astype(np.float32) - rocks.mean()) * 0.5 + 90, 0, 255)
+    out = img.copy()
+    out[:, x0 : x0 + width] = rocks[:, x0 : x0 + width].astype(np.uint8)
+    return out
+
+
+@pytest.mark.parametrize(("pole_x0", "claimed"), [(156, True), (158, True), (150, False)])
+def test_a_target_coming_out_from_behind_a_pole_is_re_locked_on_the_part_seen(
+    pole_x0, claimed
+):  # (box: columns 130-170)
+    """Hidden behind a wall for 0.8 s, a dark target shows again with a pole of rocks
+    still over its right 35 % (30 %). The whole template's error, normalised over a patch
+    the rocks widen, shows only the pole's core, and the fit about it fails: at 35 %,
+    before, not one of eight frames was claimed. The fit over the part seen (the band
+    grown until it no longer changes, both sides normalised over the rest) re-locks
+    where the target is. The same pole over the designated centre is never claimed.
+    (At 40 % it is not re-locked either: noticed, left.)"""
+    img = scene().astype(np.float32)
+    img = np.clip(img - img.mean() + 60, 0, 255).astype(np.uint8)  # a dark poster
+    t, lut = tracker()
+    t.start(img, lut, (130, 80, 40, 40))
+    assert all(t.update(img, k / 15).status == TRACKING for k in range(1, 6))
+    wall = cv2.resize(cv2.imread(str(TEXTURE_DIR / "brick.png"), cv2.IMREAD_GRAYSCALE), (W, H))
+    assert all(t.update(wall, k / 15).status != TRACKING for k in range(6, 18))
+    back = _rock_pole(img, pole_x0, 30)
+    after = [t.update(back, k / 15) for k in range(18, 26)]
+    held = [st for st in after if st.status == TRACKING]
+    assert bool(held) == claimed, [st.status for st in after]
+    az, el = lut.view.pixel_to_direction_fast(150.0, 100.0)
+    for st in held:
+        assert abs(st.azimuth_rad - az) < math.radians(0.3)
+        assert abs(st.elevation_rad - el) < math.radians(0.3)
+
+
 def test_a_target_that_turned_while_hidden_is_found_again():
     """Hidden for a few frames while the body rolls 20 degrees: the recovery search tries
     the template turned, and the track comes back within the turn cycle."""

@@ -176,6 +176,7 @@ WIDE_MIN_CORRELATION = 0.6  # a wide search's peak worth aligning (then as a re-
 # target the vehicle neared (or left) while it was hidden, 1.3 times the template's size,
 # is too big a step from the template's own to pass for one frame's
 SWEEP_SCALES = (1.0, 1.3, 1.0 / 1.3)
+SEEN_PART_FITS = 5  # a re-lock's fit to the part an occluder leaves seen: alignments at most
 RECUT_OFF_AXIS_DEG = 25.0  # a template cut this far off axis is cut again in a new view
 AVERAGE_FRAMES = 8  # in noisy frames, the mean of the cut and the next clean aligned patches
 AVERAGE_MIN_RESIDUAL = 0.1  # ... where the clean fixes' residual is this noisy
@@ -571,6 +572,15 @@ class TemplateTracker:
                 if seen is not None and not seen[2]:
                     break  # a fit about the band that leaves the centre seen
                 seen = None
+            if seen is None and self.status != TRACKING:
+                # a re-lock, the target perhaps coming out from behind what hid it:
+                # the part seen, from the same starts
+                for A_start, b_start in starts + [(A_pre, b_pre)]:
+                    self.A, self.b = A_start.copy(), b_start.copy()
+                    fit = self._fit_seen_part(roi, origin)
+                    if fit is not None and fit[1] >= OCCLUDED_MIN_CORRELATION:
+                        seen = (*fit, False)
+                        break
             if seen is None:
                 self.A, self.b = A_plain, b_plain
             else:
@@ -1007,11 +1017,15 @@ class TemplateTracker:
         origin: np.ndarray,
         trust_roi: np.ndarray | None,
         keep: np.ndarray | None = None,
+        own_level: bool = False,
     ) -> tuple[float, float]:
         """The Gauss-Newton alignment with each sample weighted by how much of it is the
         camera's (bloom suppression's inventions weigh nothing): the residual and the
         normalised correlation over the trusted samples. With less than MIN_TRUSTED of
-        the template trusted, the patch cannot vouch for itself: inf, 0."""
+        the template trusted, the patch cannot vouch for itself: inf, 0. own_level: the
+        template too normalised over the weighted samples, as the patch is (the seen side
+        of a dark target half behind a bright pole is no unit-variance part of the
+        whole), not over all of them."""
         nx, ny = self.n
         sd = self._sd
         T = self.T.reshape(-1)
@@ -1029,14 +1043,21 @@ class TemplateTracker:
                     H_inv = np.linalg.inv(sd.T @ sd_wt)
                 except np.linalg.LinAlgError:
                     return math.inf, 0.0
+                T_wt, spread = T, 1.0
+                if own_level:
+                    # its gradients are the whole template's over its spread there,
+                    # which scales the step by it
+                    level = float((T * wt).sum() / n)
+                    spread = max(math.sqrt(float((((T - level) ** 2) * wt).sum() / n)), 1e-6)
+                    T_wt = (T - level) / spread
                 moved = 0.0
             w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
             mean = float((w * wt).sum() / n)
             std = math.sqrt(float((((w - mean) ** 2) * wt).sum() / n))
             if std < 1e-6:
                 return math.inf, 0.0
-            e = (w - mean) / std - T
-            dp = H_inv @ (sd_wt.T @ e)  # as the unweighted step: H^-1 SD^T e
+            e = (w - mean) / std - T_wt
+            dp = spread * (H_inv @ (sd_wt.T @ e))  # as the unweighted step: H^-1 SD^T e
             self.A, self.b = compose_inverse(self.A, self.b, dp)
             moved += math.hypot(dp[4], dp[5])
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
@@ -1108,6 +1129,47 @@ class TemplateTracker:
             if not math.isfinite(residual):
                 return None
         return None
+
+    def _fit_seen_part(self, roi, origin) -> tuple[float, float] | None:
+        """A re-lock's fit to the part of a target an occluder leaves seen: (residual,
+        correlation) over it, from the warp now, or None when an occluder's band covers the
+        designated centre or more than MAX_OCCLUDED of the template.
+
+        _around_occluder finds the band in the whole template's error, normalised over
+        every sample: a pole over a third of a dark poster inflates the spread, the
+        poster's side then errs nearly as much as the pole's, and only the pole's core
+        stands out. Here the band found is left out, the fit runs again over the rest
+        (the template, too, normalised over it), and the band is looked for again in the
+        error normalised over the rest, where more of the pole stands out, until it no
+        longer changes. (Where nothing stands out in the whole error at first, a very
+        bright occluder over a dark target, there is no such fit.)"""
+        nx, ny = self.n
+        centre = self.D @ self._box_first.mean(axis=0)
+        j = int(round(float(centre[0]) + (nx - 1) / 2))
+        i = int(round(float(centre[1]) + (ny - 1) / 2))
+        if not (0 <= j < nx and 0 <= i < ny) or self._T_trust is not None:
+            return None  # (a template partly invented over a bloom: no such claim)
+        T = self.T.reshape(-1).astype(np.float64)
+        keep = np.ones(nx * ny, bool)
+        tried = [keep]
+        for _ in range(SEEN_PART_FITS):
+            residual, rho = self._refine_weighted(roi, origin, None, keep, own_level=True)
+            if not math.isfinite(residual):
+                return None
+            w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
+            found = occluder_mask(_error_over(w, T, keep).reshape(ny, nx))
+            if found is None:
+                break
+            covered, share = found
+            if share > MAX_OCCLUDED:
+                return None
+            keep = ~covered.reshape(-1)
+            if any(np.array_equal(keep, k) for k in tried):
+                break  # (the band where a fit left it out, or edges that come and go)
+            tried.append(keep)
+        else:
+            return None  # (the band still moving: no fit to claim)
+        return (residual, rho) if keep.reshape(ny, nx)[i, j] else None
 
     def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
         """(nx * ny,) bool, row-major: the template samples an occluder's band covers at
@@ -1621,16 +1683,6 @@ class TemplateTracker:
         R = self._search_samples(s)
         raw, origin = self._roi(self._debloomed(image, bands, self._window_rect(R + 2)), pad=R + 2)
         roi = lowpass(raw, s)
-        fits = []
-        for k in SWEEP_SCALES:
-            self.A, self.b = np.eye(2) * (s * k), start
-            r = self._refine(roi, origin)
-            if self._sane(r, np.eye(2) * (s * k)):
-                fits.append((r, self.A, self.b))
-        if not fits:
-            self.A, self.b, self.lut = saved
-            return False
-        residual, self.A, self.b = min(fits, key=lambda f: f[0])
         # a peak under rho_min (the target turned or grown since, at the sweep's coarse
         # warp) must fit as well as a recovery's aligned re-lock; and, as there, a match
         # with an occluder's band over the designated centre is not claimed
@@ -1641,9 +1693,35 @@ class TemplateTracker:
         if rho < p.min_correlation:
             # ... whose aligned correlation (SSD = 2 - 2 rho) must reach rho_min, as there
             bar = min(bar, 2.0 * (1.0 - p.min_correlation))
-        if residual > bar or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1]):
-            self.A, self.b, self.lut = saved
-            return False
+        fits = []
+        for k in SWEEP_SCALES:
+            self.A, self.b = np.eye(2) * (s * k), start
+            r = self._refine(roi, origin)
+            if self._sane(r, np.eye(2) * (s * k)):
+                fits.append((r, self.A, self.b))
+        if fits:
+            residual, self.A, self.b = min(fits, key=lambda f: f[0])
+        if not fits or (
+            residual > bar or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1])
+        ):
+            # the target may be coming out from behind what hid it (which pulls the whole
+            # template's fit its way, or off): the part of it seen must fit as an occluded
+            # fix must while tracking
+            fits = []
+            for k in SWEEP_SCALES:
+                self.A, self.b = np.eye(2) * (s * k), start
+                seen = self._fit_seen_part(roi, origin)
+                if (
+                    seen is not None
+                    and seen[0] <= bar
+                    and seen[1] >= OCCLUDED_MIN_CORRELATION
+                    and self._sane(seen[0], np.eye(2) * (s * k))
+                ):
+                    fits.append((seen[0], self.A, self.b))
+            if not fits:
+                self.A, self.b, self.lut = saved
+                return False
+            residual, self.A, self.b = min(fits, key=lambda f: f[0])
         self._a_hist = []
         self._misses = 0
         self._residuals = []  # the target may look otherwise now
@@ -1753,6 +1831,14 @@ def _off_axis_rad(box, view: VirtualView) -> float:
     cx, cy = (view.width - 1) / 2.0, (view.height - 1) / 2.0
     r = math.hypot(max(abs(x0 - cx), abs(x1 - cx)), max(abs(y0 - cy), abs(y1 - cy)))
     return math.atan2(r, view.f)
+
+
+def _error_over(w: np.ndarray, T: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The error of every sample of patch w against template T (flat), each normalised
+    over the samples in ref (bool) only."""
+    w_ref, T_ref = w[ref], T[ref]
+    e = (w - w_ref.mean()) / max(float(w_ref.std()), 1e-6)
+    return e - (T - T_ref.mean()) / max(float(T_ref.std()), 1e-6)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
