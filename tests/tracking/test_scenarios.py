@@ -35,9 +35,10 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lo
     # was followed (false lock 0.27, never re-found) until the first template's check
     "turn_blur_coffee": (7.0, 0.9, 0.02),
     # a turn behind a pillar; the rocket poster, dark, comes out with the pillar over a
-    # third of it: the sweep's fit over the part seen re-locks 0.93 s after the centre
-    # shows (the whole template's waited for the pillar to clear: 1.13 s)
-    "pole_turn_rocket": (6.0, 0.55),
+    # third of it: the sweep's fit over the part seen, from each half's peak, re-locks
+    # 0.6 s after the centre shows (the whole template's waited for the pillar to clear:
+    # 1.13 s; success 0.55)
+    "pole_turn_rocket": (6.0, 0.6),
 }
 
 

@@ -266,6 +266,24 @@ def test_the_wide_search_sweeps_a_third_of_the_sectors_a_frame():
     assert {id(s) for s in seen} == {id(s) for s in w.sectors[1:]}
 
 
+def test_a_sector_whose_peak_did_not_fit_is_searched_every_frame():
+    """The sector whose peak was aligned and did not fit (a target coming out from
+    behind what hid it) is searched on every frame of the sweep, besides its third, until
+    the tracker lets it go; once only where its third holds it."""
+    from tracking.template.wide_search import SWEEP_FRAMES, WideSearch
+
+    lut = identity_lut()
+    w = WideSearch(lut.camera, lut.view, 0.0, 0.0, 1.0, (20, 20), 8, 20.0, 0.0)
+    template = scene()[90:110, 140:160].astype(np.float32)
+    w.hot = w.sectors[7]
+    for _ in range(2 * SWEEP_FRAMES):
+        sectors = [sector for _, sector, _ in w.peaks(scene(), template)]
+        assert sum(s is w.hot for s in sectors) == 1
+    w.hot = None
+    sectors = [sector for _, sector, _ in w.peaks(scene(), template)]
+    assert len(sectors) - 1 == math.ceil((len(w.sectors) - 1) / SWEEP_FRAMES)
+
+
 def test_the_wide_search_sweeps_the_sectors_nearest_its_start_first():
     """The sectors go out from the start either way (0, +20, -20, +40, ...): a sweep's
     first frame holds the +-60 deg that a turn while the target was hidden most likely

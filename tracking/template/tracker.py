@@ -1662,6 +1662,7 @@ class TemplateTracker:
             near = (None, SWEEP_FRAMES, True)
         rho, sector, ray = self._wide_candidate(w.peaks(image, self.T_u8, *near))
         self._sweep_rho, self._sweep_residual = float(rho), math.inf
+        w.hot = sector  # (until it fits: below; no peak worth aligning: none)
         if sector is None:
             return False
         s, view = sector.scale, sector.view
@@ -1707,15 +1708,25 @@ class TemplateTracker:
             # the target may be coming out from behind what hid it (which pulls the whole
             # template's fit its way, or off): the part of it seen must fit as an occluded
             # fix must while tracking
+            # from the peak and from each half's (an occluder over one half pulls the
+            # whole template's peak off the target), at each size
+            self.A, self.b = np.eye(2) * s, start
+            avoid = self._lookalike_pixels()
+            halves = self._half_peaks(roi, origin, self.A, start, p.search_radius_px, avoid)
+            starts = [
+                (np.eye(2) * (s * k), b_start)
+                for b_start in [start] + [b for _, b in halves]
+                for k in SWEEP_SCALES
+            ]
             fits = []
-            for k in SWEEP_SCALES:
-                self.A, self.b = np.eye(2) * (s * k), start
+            for A_start, b_start in starts:
+                self.A, self.b = A_start.copy(), b_start.copy()
                 seen = self._fit_seen_part(roi, origin)
                 if (
                     seen is not None
                     and seen[0] <= bar
                     and seen[1] >= OCCLUDED_MIN_CORRELATION
-                    and self._sane(seen[0], np.eye(2) * (s * k))
+                    and self._sane(seen[0], A_start)
                 ):
                     fits.append((seen[0], self.A, self.b))
             if not fits:

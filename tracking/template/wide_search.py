@@ -79,6 +79,10 @@ class WideSearch:
         self.since_s = since_s
         self.scale = scale
         self.next_sector = 0  # the next of the other sectors to search
+        # the sector whose peak was aligned last and did not fit: searched every frame
+        # until one does (a target coming out from behind what hid it fits a few frames
+        # later, not a whole sweep later)
+        self.hot: Sector | None = None
         half_sector = math.radians(sector_deg) / 2
         nx, ny = n
         w = int(math.ceil(2 * view.f * math.tan(half_sector) / scale)) + nx + 2
@@ -116,6 +120,8 @@ class WideSearch:
         take = [rest[(self.next_sector + j) % len(rest)] for j in range(m)] if rest else []
         self.next_sector = (self.next_sector + m) % max(len(rest), 1)
         searched = (self.sectors[:1] if with_start else []) + take
+        if self.hot is not None and all(self.hot is not sec for sec in searched):
+            searched.append(self.hot)
         search_img = lowpass(image, self.scale)  # the sectors sample at the template's spacing
         out = []
         for sector in searched:
