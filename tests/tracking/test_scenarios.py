@@ -37,7 +37,7 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lo
     # a turn behind a pillar; the rocket poster, dark, comes out with the pillar over a
     # third of it: the sweep's fit over the part seen, from each half's peak, re-locks
     # 0.6 s after the centre shows (the whole template's waited for the pillar to clear:
-    # 1.13 s; success 0.55)
+    # 1.13 s; success 0.551)
     "pole_turn_rocket": (6.0, 0.6),
 }
 

@@ -573,6 +573,10 @@ def test_a_target_coming_out_from_behind_a_pole_is_re_locked_on_the_part_seen(
     after = [t.update(back, k / 15) for k in range(18, 26)]
     held = [st for st in after if st.status == TRACKING]
     assert bool(held) == claimed, [st.status for st in after]
+    if claimed:  # and held from the re-lock on (a second reading found it dropped on the
+        # frame after, where only the whole template was fitted, and re-locked again)
+        first = next(k for k, st in enumerate(after) if st.status == TRACKING)
+        assert all(st.status == TRACKING for st in after[first:]), [st.status for st in after]
     az, el = lut.view.pixel_to_direction_fast(150.0, 100.0)
     for st in held:
         assert abs(st.azimuth_rad - az) < math.radians(0.3)

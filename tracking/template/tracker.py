@@ -320,6 +320,7 @@ class TemplateTracker:
         self._first_log_aspect = math.log(w / h)
         self._last_bar = math.inf  # the last clean bar there was (none yet: any)
         self._loss_bar = math.inf  # ... when the target was last lost
+        self._part_fix = False  # whether the last fix was over a part (_fit_seen_part)
         # the last bar made of NOISE_MIN_FIXES clean fixes or more, and their noise
         self._noise_ref = (math.inf, math.nan, -math.inf)  # (when measured, s)
         self.status = TRACKING
@@ -529,6 +530,7 @@ class TemplateTracker:
         )
         occluded = False
         rise_residual = None
+        part_fix = False  # a fix over the part an occluder leaves seen (_fit_seen_part)
         hidden_centre = False  # matched where the target is, its centre behind something
         if (
             ok
@@ -572,14 +574,20 @@ class TemplateTracker:
                 if seen is not None and not seen[2]:
                     break  # a fit about the band that leaves the centre seen
                 seen = None
-            if seen is None and self.status != TRACKING:
-                # a re-lock, the target perhaps coming out from behind what hid it:
-                # the part seen, from the same starts
+            if seen is None and trust is None and (self.status != TRACKING or self._part_fix):
+                # a re-lock, the target perhaps coming out from behind what hid it (or
+                # the frame after one): the part seen, from the same starts
                 for A_start, b_start in starts + [(A_pre, b_pre)]:
                     self.A, self.b = A_start.copy(), b_start.copy()
                     fit = self._fit_seen_part(roi, origin)
-                    if fit is not None and fit[1] >= OCCLUDED_MIN_CORRELATION:
-                        seen = (*fit, False)
+                    if (
+                        fit is not None
+                        and fit[1] >= OCCLUDED_MIN_CORRELATION
+                        and (fit[0] - r_prev) / max(stamp_s - s_prev, 1e-3)
+                        <= p.max_residual_rise_per_s
+                        and self._sane(fit[0], A_start, A_pre)
+                    ):
+                        seen, rise_residual, part_fix = (fit[0], fit[1], False), fit[2], True
                         break
             if seen is None:
                 self.A, self.b = A_plain, b_plain
@@ -601,6 +609,7 @@ class TemplateTracker:
             self._a_hist.append((stamp_s, self.A.copy()))
             self._last_good_s = stamp_s
             self._last_residual = (residual if rise_residual is None else rise_residual, stamp_s)
+            self._part_fix = part_fix
             status = TRACKING
             az, el = self.lut.view.pixel_to_direction_fast(*self.b)
             if self.status == TRACKING:
@@ -1130,10 +1139,10 @@ class TemplateTracker:
                 return None
         return None
 
-    def _fit_seen_part(self, roi, origin) -> tuple[float, float] | None:
-        """A re-lock's fit to the part of a target an occluder leaves seen: (residual,
-        correlation) over it, from the warp now, or None when an occluder's band covers the
-        designated centre or more than MAX_OCCLUDED of the template.
+    def _fit_seen_part(self, roi, origin) -> tuple[float, float, float] | None:
+        """A re-lock's fit to the part of a target an occluder leaves seen, from the warp
+        now: (residual, correlation) over the part, and the whole template's residual at
+        that warp (the next frame's whole fit rises from it, not from the part's).
 
         _around_occluder finds the band in the whole template's error, normalised over
         every sample: a pole over a third of a dark poster inflates the spread, the
@@ -1141,8 +1150,12 @@ class TemplateTracker:
         stands out. Here the band found is left out, the fit runs again over the rest
         (the template, too, normalised over it), and the band is looked for again in the
         error normalised over the rest, where more of the pole stands out, until it no
-        longer changes. (Where nothing stands out in the whole error at first, a very
-        bright occluder over a dark target, there is no such fit.)"""
+        longer changes. None when nothing stands out at first (the whole template's fit
+        is the one: a very bright occluder over a dark target gets none either), when
+        the last fit's band or the band found at it covers the designated centre (the
+        bands found at the fits before, over parts still wrong, may come and go), when
+        more than MAX_OCCLUDED of the columns or the samples would be left out, or when
+        the band still moves after SEEN_PART_FITS fits."""
         nx, ny = self.n
         centre = self.D @ self._box_first.mean(axis=0)
         j = int(round(float(centre[0]) + (nx - 1) / 2))
@@ -1152,24 +1165,31 @@ class TemplateTracker:
         T = self.T.reshape(-1).astype(np.float64)
         keep = np.ones(nx * ny, bool)
         tried = [keep]
-        for _ in range(SEEN_PART_FITS):
+        for k in range(SEEN_PART_FITS):
+            fit_keep = keep
             residual, rho = self._refine_weighted(roi, origin, None, keep, own_level=True)
             if not math.isfinite(residual):
                 return None
             w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
             found = occluder_mask(_error_over(w, T, keep).reshape(ny, nx))
             if found is None:
+                if k == 0:
+                    return None
                 break
             covered, share = found
-            if share > MAX_OCCLUDED:
+            band = covered.reshape(-1)
+            if share > MAX_OCCLUDED or band.mean() > MAX_OCCLUDED:
                 return None
-            keep = ~covered.reshape(-1)
-            if any(np.array_equal(keep, k) for k in tried):
+            keep = ~band
+            if any(np.array_equal(keep, m) for m in tried):
                 break  # (the band where a fit left it out, or edges that come and go)
             tried.append(keep)
         else:
-            return None  # (the band still moving: no fit to claim)
-        return (residual, rho) if keep.reshape(ny, nx)[i, j] else None
+            return None
+        if not (keep[i * nx + j] and fit_keep[i * nx + j]):
+            return None  # (in a cycle, either band over the centre hides it)
+        e = self._error(roi, origin, nx, ny)
+        return residual, rho, math.inf if e is None else mean_square(e)
 
     def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
         """(nx * ny,) bool, row-major: the template samples an occluder's band covers at
@@ -1700,16 +1720,17 @@ class TemplateTracker:
             r = self._refine(roi, origin)
             if self._sane(r, np.eye(2) * (s * k)):
                 fits.append((r, self.A, self.b))
+        part_fix = False
         if fits:
             residual, self.A, self.b = min(fits, key=lambda f: f[0])
+            rise_from = residual
         if not fits or (
             residual > bar or (residual > CENTRE_CHECK_RESIDUAL and self._occluder(roi, origin)[1])
         ):
             # the target may be coming out from behind what hid it (which pulls the whole
             # template's fit its way, or off): the part of it seen must fit as an occluded
-            # fix must while tracking
-            # from the peak and from each half's (an occluder over one half pulls the
-            # whole template's peak off the target), at each size
+            # fix must while tracking; from the peak and from each half's (an occluder
+            # over one half pulls the whole template's peak off the target), at each size
             self.A, self.b = np.eye(2) * s, start
             avoid = self._lookalike_pixels()
             halves = self._half_peaks(roi, origin, self.A, start, p.search_radius_px, avoid)
@@ -1728,11 +1749,12 @@ class TemplateTracker:
                     and seen[1] >= OCCLUDED_MIN_CORRELATION
                     and self._sane(seen[0], A_start)
                 ):
-                    fits.append((seen[0], self.A, self.b))
+                    fits.append((seen[0], self.A, self.b, seen[2]))
             if not fits:
                 self.A, self.b, self.lut = saved
                 return False
-            residual, self.A, self.b = min(fits, key=lambda f: f[0])
+            residual, self.A, self.b, rise_from = min(fits, key=lambda f: f[0])
+            part_fix = True
         self._a_hist = []
         self._misses = 0
         self._residuals = []  # the target may look otherwise now
@@ -1744,7 +1766,8 @@ class TemplateTracker:
         az, el = self.lut.view.pixel_to_direction_fast(*self.b)
         self.kf = DirectionFilter(float(az), float(el), stamp_s)
         self._last_good_s = stamp_s
-        self._last_residual = (residual, stamp_s)
+        self._last_residual = (rise_from, stamp_s)
+        self._part_fix = part_fix
         self._sweep_residual = residual
         self.status = TRACKING
         self._wide = None
