@@ -1139,10 +1139,13 @@ class TemplateTracker:
                 return None
         return None
 
-    def _fit_seen_part(self, roi, origin) -> tuple[float, float, float] | None:
+    def _fit_seen_part(
+        self, roi, origin, aligned: bool = False
+    ) -> tuple[float, float, float] | None:
         """A re-lock's fit to the part of a target an occluder leaves seen, from the warp
-        now: (residual, correlation) over the part, and the whole template's residual at
-        that warp (the next frame's whole fit rises from it, not from the part's).
+        now (`aligned`: the whole template's fit already): (residual, correlation) over
+        the part, and the whole template's residual at that warp (the next frame's whole
+        fit rises from it, not from the part's).
 
         _around_occluder finds the band in the whole template's error, normalised over
         every sample: a pole over a third of a dark poster inflates the spread, the
@@ -1167,9 +1170,10 @@ class TemplateTracker:
         tried = [keep]
         for k in range(SEEN_PART_FITS):
             fit_keep = keep
-            residual, rho = self._refine_weighted(roi, origin, None, keep, own_level=True)
-            if not math.isfinite(residual):
-                return None
+            if k > 0 or not aligned:  # (the first fit's residual is never returned)
+                residual, rho = self._refine_weighted(roi, origin, None, keep, own_level=True)
+                if not math.isfinite(residual):
+                    return None
             w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
             found = occluder_mask(_error_over(w, T, keep).reshape(ny, nx))
             if found is None:
@@ -1714,11 +1718,13 @@ class TemplateTracker:
         if rho < p.min_correlation:
             # ... whose aligned correlation (SSD = 2 - 2 rho) must reach rho_min, as there
             bar = min(bar, 2.0 * (1.0 - p.min_correlation))
-        fits = []
+        fits, aligned = [], []
         for k in SWEEP_SCALES:
-            self.A, self.b = np.eye(2) * (s * k), start
+            A_k = np.eye(2) * (s * k)
+            self.A, self.b = A_k, start
             r = self._refine(roi, origin)
-            if self._sane(r, np.eye(2) * (s * k)):
+            aligned.append((A_k, self.A, self.b))
+            if self._sane(r, A_k):
                 fits.append((r, self.A, self.b))
         part_fix = False
         if fits:
@@ -1734,15 +1740,19 @@ class TemplateTracker:
             self.A, self.b = np.eye(2) * s, start
             avoid = self._lookalike_pixels()
             halves = self._half_peaks(roi, origin, self.A, start, p.search_radius_px, avoid)
-            starts = [
-                (np.eye(2) * (s * k), b_start)
-                for b_start in [start] + [b for _, b in halves]
-                for k in SWEEP_SCALES
+            # (the whole fits from the peak are the first alignments of those from it; a
+            # half's peak where the whole's is adds nothing)
+            starts = [(A_k, A, b, True) for A_k, A, b in aligned]
+            starts += [
+                (A_k, A_k, b_half, False)
+                for _, b_half in halves
+                if np.hypot(*(b_half - start)) >= 1.0
+                for A_k, _, _ in aligned
             ]
             fits = []
-            for A_start, b_start in starts:
-                self.A, self.b = A_start.copy(), b_start.copy()
-                seen = self._fit_seen_part(roi, origin)
+            for A_start, A0, b0, done in starts:
+                self.A, self.b = A0.copy(), b0.copy()
+                seen = self._fit_seen_part(roi, origin, aligned=done)
                 if (
                     seen is not None
                     and seen[0] <= bar
