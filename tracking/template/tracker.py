@@ -1750,9 +1750,18 @@ class TemplateTracker:
                 for A_k, _, _ in aligned
             ]
             fits = []
+            part_seen = False  # whether any fit from the peak found a part to fit
             for A_start, A0, b0, done in starts:
+                if not done and not part_seen:
+                    # (no fit over a part from the peak at any size: no band stood out,
+                    # or it covered the centre or half the template. The halves' peaks,
+                    # about the same place, fare the same: the same tracks on both
+                    # splits without their fits, which were most of the time on the
+                    # frames of a target whose centre stays hidden)
+                    break
                 self.A, self.b = A0.copy(), b0.copy()
                 seen = self._fit_seen_part(roi, origin, aligned=done)
+                part_seen = part_seen or seen is not None
                 if (
                     seen is not None
                     and seen[0] <= bar
