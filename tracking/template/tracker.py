@@ -1160,9 +1160,7 @@ class TemplateTracker:
         more than MAX_OCCLUDED of the columns or the samples would be left out, or when
         the band still moves after SEEN_PART_FITS fits."""
         nx, ny = self.n
-        centre = self.D @ self._box_first.mean(axis=0)
-        j = int(round(float(centre[0]) + (nx - 1) / 2))
-        i = int(round(float(centre[1]) + (ny - 1) / 2))
+        i, j = self._centre_sample()
         if not (0 <= j < nx and 0 <= i < ny) or self._T_trust is not None:
             return None  # (a template partly invented over a bloom: no such claim)
         T = self.T.reshape(-1).astype(np.float64)
@@ -1195,6 +1193,16 @@ class TemplateTracker:
         e = self._error(roi, origin, nx, ny)
         return residual, rho, math.inf if e is None else mean_square(e)
 
+    def _centre_sample(self) -> tuple[int, int]:
+        """(row, column) of the template sample nearest the designated centre (the box in
+        template samples is D @ box_first); it may lie outside the template's grid."""
+        nx, ny = self.n
+        centre = self.D @ self._box_first.mean(axis=0)
+        return (
+            int(round(float(centre[1]) + (ny - 1) / 2)),
+            int(round(float(centre[0]) + (nx - 1) / 2)),
+        )
+
     def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
         """(nx * ny,) bool, row-major: the template samples an occluder's band covers at
         the warp now (an upright band's columns, or a lying one's rows, with the band's
@@ -1206,10 +1214,7 @@ class TemplateTracker:
         if found is None:
             return None, False, 0.0
         covered, share = found  # the band with its half-covered edges
-        # the designated centre's sample: the box in template samples is D @ box_first
-        centre = self.D @ self._box_first.mean(axis=0)
-        j = int(round(float(centre[0]) + (nx - 1) / 2))
-        i = int(round(float(centre[1]) + (ny - 1) / 2))
+        i, j = self._centre_sample()
         # hidden when the band or its edges reach the centre: a sample's margin, since
         # the centre point goes behind the occluder before the band's core reaches it
         hidden = not (0 <= j < nx and 0 <= i < ny) or bool(covered[i, j])
