@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from app.session.control import ControlView
 from app.session.intents import Heartbeat, ReleaseControl, TakeControl
+from app.workers import join_workers
 
 PING_PERIOD_S = 0.2  # the controlling page's heartbeat
 PINGS_IN_FLIGHT = 3
@@ -104,8 +105,7 @@ class Operators:
 
     def stop(self) -> None:
         self._stop.set()
-        if self._pinger.is_alive():
-            self._pinger.join(timeout=2.0)
+        join_workers(self._pinger)
 
     def _heartbeat_loop(self) -> None:
         # pings overlap (a new one every period, up to PINGS_IN_FLIGHT waiting), so a slow

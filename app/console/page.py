@@ -53,6 +53,7 @@ from app.web.board import (
     screen_ray,
 )
 from app.web.page import Page
+from app.workers import join_workers
 from tracking.errors import ConfigError
 from tracking.frames import Pose, ray_to_direction
 from tracking.views import VirtualView
@@ -528,8 +529,7 @@ class OperatorUI:
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
+        join_workers(self._thread)  # its draw in progress first: nothing drawn after
         self.operators.stop()
         self.page.stop()
 

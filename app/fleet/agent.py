@@ -36,6 +36,7 @@ from app.fleet.codec import (
 )
 from app.session.intents import EStop, Heartbeat, ReleaseControl, TakeControl
 from app.session.link import LocalLink
+from app.workers import join_workers
 from tracking.errors import ConfigError, OmniteleopError
 
 INTENT_TTL_S = 1.0  # an intent acting on a state older than this is refused
@@ -237,7 +238,7 @@ class Agent:
     def close(self) -> None:
         self._stop.set()
         self._new.set()
-        self._thread.join(timeout=2.0)
+        join_workers(self._thread)  # (a JPEG in progress)
         if self in self.session.readers:
             self.session.readers.remove(self)
         for s in self._subs:

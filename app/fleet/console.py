@@ -24,6 +24,7 @@ from app.console.page import OperatorUI
 from app.fleet import keys, zconfig
 from app.fleet.remote import RemoteLink, VehicleUnreachable
 from app.web.page import Page
+from app.workers import join_workers
 from tracking.errors import OmniteleopError
 
 
@@ -148,7 +149,7 @@ class FleetConsole:
         for e in entries:
             e.ui.stop()
             e.link.close()
-        self._drawer.join(timeout=2.0)
+        join_workers(self._drawer)
         self.page.stop()
 
 

@@ -24,6 +24,7 @@ import viser.uplot as uplot
 from app.monitor.envelope import Envelope, EnvelopeMonitor, MonitorState, StopAll, VehicleStop
 from app.monitor.watch import SimulatedWatch
 from app.web.page import Page
+from app.workers import join_workers
 from drivers.errors import CameraError
 from drivers.sim.arm import arm_rig
 from tracking.arm.model import ArmModel, link_transforms
@@ -245,9 +246,7 @@ class MonitorRoom:
 
     def stop(self) -> None:
         self._stop.set()
-        for t in (self._thread, self._drawer):
-            if t.is_alive():
-                t.join(timeout=3)
+        join_workers(self._thread, self._drawer)
         self.watch.close()
         self.page.stop()
 

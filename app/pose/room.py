@@ -22,6 +22,7 @@ import viser.transforms as vtf
 
 from app.web.board import CAMERA_FOV_RAD, ImagePlane, board_camera, hold_camera, pixel_of_click
 from app.web.page import Page
+from app.workers import join_workers
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.cameras.source import CameraSource
 from drivers.errors import VehicleError
@@ -415,8 +416,7 @@ class PoseRoom:
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=3.0)
+        join_workers(self._thread)
         self.page.stop()
 
 
