@@ -54,6 +54,7 @@ class FleetConsole:
         self._ports_taken = 0  # vehicles' pages on --port + 1, + 2, ... in order found
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._adders: list[threading.Thread] = []  # finding a vehicle's info, making its page
         # behind the front door like every vehicle's page (Origin checked, connections
         # capped, viser on a private loopback port), over HTTPS with --tls-cert
         self.page = Page("fleet console", host, port, loopback_only=False, door=True, tls=tls)
@@ -81,9 +82,12 @@ class FleetConsole:
                 entry.alive = True
                 return
         # asking the agent for its info takes a round trip: not on Zenoh's thread
-        threading.Thread(
+        adder = threading.Thread(
             target=self._add, args=(vid,), name=f"fleet-add-{vid}", daemon=True
-        ).start()
+        )
+        with self._lock:
+            self._adders = [t for t in self._adders if t.is_alive()] + [adder]
+        adder.start()
 
     def _add(self, vid: str) -> None:
         try:
@@ -106,9 +110,15 @@ class FleetConsole:
             with self._lock:
                 self.failed[vid] = str(exc)
             return
-        ui.start()
-        with self._lock:
-            self.vehicles[vid] = VehicleEntry(link, ui)
+        with self._lock:  # a page made while the console closes is closed here: close()
+            closing = self._stop.is_set()  # has taken its list of vehicles already
+            if not closing:
+                self.vehicles[vid] = VehicleEntry(link, ui)
+                ui.start()
+        if closing:
+            ui.stop()
+            link.close()
+            return
         print(f"omniteleop console: {vid} — open {ui.url}", flush=True)
 
     def wait_for(self, vehicle_id: str, timeout_s: float = 20.0) -> VehicleEntry | None:
@@ -144,6 +154,9 @@ class FleetConsole:
     def close(self) -> None:
         self._stop.set()
         self._watch.undeclare()
+        with self._lock:
+            adders = list(self._adders)
+        join_workers(*adders)  # (each asks its vehicle for up to 10 s)
         with self._lock:
             entries = list(self.vehicles.values())
         for e in entries:
