@@ -16,11 +16,11 @@ import time
 WORKER_STOP_TIMEOUT_S = 10.0
 
 
-def join_workers(*threads: threading.Thread, timeout_s: float = WORKER_STOP_TIMEOUT_S):
+def join_workers(*threads: threading.Thread, timeout_s: float = WORKER_STOP_TIMEOUT_S) -> list[str]:
     """Wait, up to timeout_s in all, for threads already asked to stop to end their
     cycle; the names of any still running (also printed on stderr)."""
     deadline = time.monotonic() + timeout_s
-    late = []
+    late: list[str] = []
     for t in threads:
         if t.is_alive():
             t.join(max(0.0, deadline - time.monotonic()))

@@ -1,5 +1,5 @@
 """Worker threads end before what they draw on: a page's loop caught inside OpenCV at the
-interpreter's exit aborts the process (a fleet console exited -6 so, under load)."""
+interpreter's exit aborts the process (likely how a fleet console under load exited -6)."""
 
 import threading
 import time
