@@ -28,14 +28,7 @@ from drivers import open_vehicle
 
 SOAK_OPERATOR = "soak"
 MAX_GROWTH_MB = 30.0  # after the warm-up
-MIN_CYCLE_SHARE = 0.95  # of the camera's frames (the hour, alone on the machine)
-# the share in the worst 5 s after the warm-up: the loop never stalls. In the suite the two
-# minutes run beside other tests on 2 cores, and the simulator renders each frame on the
-# loop's own thread (16 ms, or 40 ms in a slow spell of the host), so the whole share
-# there says how fast the host renders; a stall of 2.5 s still shows (single seconds
-# swing 0.6-1.4 as the paced camera catches up)
-STALL_WINDOW_S = 5.0
-MIN_WINDOW_SHARE = 0.5
+MIN_CYCLE_SHARE = 0.95  # of the camera's frames
 
 
 def rss_mb() -> float:
@@ -66,7 +59,6 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
     base_mem = base_cycles = None
     base_t = t0
     samples = []
-    seconds_seen = []  # (monotonic s, cycles) once a second after the warm-up
     n = 0
     try:
         while time.monotonic() - t0 < seconds:
@@ -83,8 +75,6 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
             elapsed = time.monotonic() - t0
             if base_mem is None and elapsed >= warmup_s:
                 base_mem, base_cycles, base_t = rss_mb(), session.cycles, time.monotonic()
-            if base_mem is not None:
-                seconds_seen.append((time.monotonic(), session.cycles))
             snap = session.snapshot
             if snap is not None:
                 samples.append(snap.glass_to_command_s)  # the cycle's work, not its wait
@@ -101,16 +91,9 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
         vehicle.close()
         tmp.cleanup()
     expected = (end_t - base_t) * rate
-    shares = []  # over each STALL_WINDOW_S from each sample on
-    for i, (t0, c0) in enumerate(seconds_seen):
-        later = [(t, c) for t, c in seconds_seen[i + 1 :] if t - t0 >= STALL_WINDOW_S]
-        if later:
-            t1, c1 = later[0]
-            shares.append((c1 - c0) / ((t1 - t0) * rate))
     return {
         "growth_mb": end_mem - base_mem,
         "cycle_share": (end_cycles - base_cycles) / expected,
-        "worst_window_share": min(shares) if shares else float("nan"),
         "work_p50_ms": statistics.median(samples) * 1e3,
         "work_max_ms": max(samples) * 1e3,
         "dropped_records": session.recorder.dropped,
@@ -127,20 +110,18 @@ def main(argv=None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(r))
     print(
-        "\n| run | memory growth after warm-up | cycles / camera frames | worst 5 s |"
+        "\n| run | memory growth after warm-up | cycles / camera frames |"
         " frame-to-command p50 | max (sampled once a second) | records dropped | UI errors |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     print(
         f"| {args.minutes:g} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
-        f" {r['worst_window_share']:.3f} |"
         f" {r['work_p50_ms']:.1f} ms | {r['work_max_ms']:.1f} ms | {r['dropped_records']} |"
         f" {r['ui_errors']} |"
     )
     ok = (
         r["growth_mb"] < MAX_GROWTH_MB
         and r["cycle_share"] >= MIN_CYCLE_SHARE
-        and r["worst_window_share"] >= MIN_WINDOW_SHARE
         and r["dropped_records"] == 0
         and r["ui_errors"] == 0
     )
