@@ -3,6 +3,7 @@ tests: started by tests/tracking/conftest.py when the soak's test is in the run,
 tests/app/test_soak.py (marked `soak`: `pytest -m "not soak"` leaves it out)."""
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -10,6 +11,15 @@ from pathlib import Path
 
 SOAK_TEST = "tests/app/test_soak.py"
 SOAK_MINUTES = 2.0
+
+
+def _pin_this_process(cpus: set[int]) -> None:
+    """Every thread of this process (OpenCV's and OpenBLAS's pools included) on cpus."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except OSError:  # (a thread that ended meanwhile)
+            pass
 
 
 class SoakProcess:
@@ -21,6 +31,12 @@ class SoakProcess:
         self._dir = tempfile.TemporaryDirectory()
         self._json = Path(self._dir.name) / "soak.json"
         self._log = open(Path(self._dir.name) / "soak.log", "w+")  # noqa: SIM115 (held open)
+        # a core each, as said above: the tests' OpenCV and OpenBLAS pools otherwise spread
+        # over both, and the soak (which renders the simulator on its loop's thread) missed
+        # 9-12 % of its cycles in a slow spell of the machine
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        self._cpus_before = set(cpus)
+        soak_cpu = {cpus[-1]} if len(cpus) >= 2 else None
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -34,7 +50,10 @@ class SoakProcess:
             cwd=Path(__file__).resolve().parent.parent,
             stdout=self._log,
             stderr=subprocess.STDOUT,
+            preexec_fn=None if soak_cpu is None else (lambda: os.sched_setaffinity(0, soak_cpu)),
         )
+        if soak_cpu is not None:
+            _pin_this_process(set(cpus[:-1]))
 
     def result(self) -> dict:
         """Wait for the soak to end; its figures (raises with its output if it crashed)."""
@@ -45,6 +64,8 @@ class SoakProcess:
         return json.loads(self._json.read_text())
 
     def close(self) -> None:
+        if self._cpus_before:
+            _pin_this_process(self._cpus_before)
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
