@@ -9,8 +9,27 @@ import sys
 import tempfile
 from pathlib import Path
 
+import cv2
+import scipy.linalg  # noqa: F401 (its OpenBLAS loaded, for threadpool_limits to reach it)
+from threadpoolctl import threadpool_limits
+
 SOAK_TEST = "tests/app/test_soak.py"
 SOAK_MINUTES = 2.0
+# the camera at 10 Hz, not the scenario's 15: the simulator renders on the loop's thread,
+# and on a slow host its render alone took 22-68 % of a core at 15 Hz (by where the
+# vehicle was), so the share of frames cycled measured the host. The console's own CPU
+# has a bar of its own (tests/bench/soak.py); `make soak` runs at 15 Hz
+SOAK_RATE_HZ = 10.0
+
+
+# a process on one core runs its thread pools with one thread: OpenBLAS's threads wait
+# for each other spinning, and two of them on one core made an SVD 70 times slower (the
+# calibration tests took 138 s rather than 6 s)
+ONE_THREAD_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENCV_FOR_THREADS_NUM": "1",
+}
 
 
 def _pin_this_process(cpus: set[int]) -> None:
@@ -37,6 +56,7 @@ class SoakProcess:
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         self._cpus_before = set(cpus)
         soak_cpu = {cpus[-1]} if len(cpus) >= 2 else None
+        env = dict(os.environ, **ONE_THREAD_ENV) if soak_cpu is not None else None
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -44,16 +64,24 @@ class SoakProcess:
                 "tests.bench.soak",
                 "--minutes",
                 str(SOAK_MINUTES),
+                "--rate-hz",
+                str(SOAK_RATE_HZ),
                 "--json",
                 str(self._json),
             ],
             cwd=Path(__file__).resolve().parent.parent,
             stdout=self._log,
             stderr=subprocess.STDOUT,
+            env=env,
             preexec_fn=None if soak_cpu is None else (lambda: os.sched_setaffinity(0, soak_cpu)),
         )
+        self._pools = None
+        self._cv_threads = cv2.getNumThreads()
         if soak_cpu is not None:
             _pin_this_process(set(cpus[:-1]))
+            # the pools no larger than the cores left (see ONE_THREAD_ENV)
+            self._pools = threadpool_limits(limits=len(cpus) - 1)
+            cv2.setNumThreads(len(cpus) - 1)
 
     def result(self) -> dict:
         """Wait for the soak to end; its figures (raises with its output if it crashed)."""
@@ -64,6 +92,9 @@ class SoakProcess:
         return json.loads(self._json.read_text())
 
     def close(self) -> None:
+        if self._pools is not None:
+            self._pools.restore_original_limits()
+            cv2.setNumThreads(self._cv_threads)
         if self._cpus_before:
             _pin_this_process(self._cpus_before)
         if self.proc.poll() is None:
