@@ -114,6 +114,7 @@ class OccupancyGrid:
         self.risk = np.zeros(spec.shape, np.float32)  # extra cost per metre (a cost, not a wall)
         self.keep_out = np.zeros(spec.shape, bool)  # walls the operator drew
         self.scans = 0
+        self._mask = np.zeros(spec.shape[0] * spec.shape[1], bool)  # all False between scans
 
     def integrate(self, scan: RangeScanInGrid) -> None:
         """Add one scan: cells the beams cross become more free, cells they end in more
@@ -130,19 +131,25 @@ class OccupancyGrid:
         before = frac < 1.0 - 1e-9
         pts = scan.origin_m + frac[..., None] * d[:, None, :]
         rows, cols = spec.cells_of(pts[before])
-        free = self._flat(rows, cols)
+        free = self._cells(rows, cols)
         rows, cols = spec.cells_of(scan.ends_m[scan.hit])
-        occ = self._flat(rows, cols)
+        occ = self._cells(rows, cols)
+        # cells as a mask, not np.unique: a scan crosses a cell many times, and sorting
+        # them was most of a scan's cost (and 5 % of a core at 15 Hz)
+        mask = self._mask
+        mask[free] = True
+        mask[occ] = False
         flat = self.logodds.reshape(-1)
-        free = np.setdiff1d(free, occ)
-        flat[free] = np.maximum(flat[free] + L_FREE, L_MIN)
-        flat[occ] = np.minimum(flat[occ] + L_OCC, L_MAX)
+        flat[mask] = np.maximum(flat[mask] + L_FREE, L_MIN)
+        flat[occ] = np.minimum(flat[occ] + L_OCC, L_MAX)  # a repeated cell: the same value
+        mask[free] = False
         self.scans += 1
 
-    def _flat(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def _cells(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Flat indices of the cells (repeats kept) that lie on the grid."""
         h, w = self.spec.shape
         keep = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        return np.unique(rows[keep] * w + cols[keep])
+        return rows[keep] * w + cols[keep]
 
     @property
     def occupied(self) -> np.ndarray:

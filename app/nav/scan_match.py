@@ -70,11 +70,15 @@ def _score(
     y0 = np.clip(np.floor(fy).astype(np.int64), 0, h - 2)
     ax = np.clip(fx - x0, 0.0, 1.0)
     ay = np.clip(fy - y0, 0.0, 1.0)
+    bx, by = 1 - ax, 1 - ay
+    # gathers from the flat field at one index (a quarter of the cost of 2-D indexing)
+    flat = field.reshape(-1)
+    i = y0 * w + x0
     v = (
-        field[y0, x0] * (1 - ax) * (1 - ay)
-        + field[y0, x0 + 1] * ax * (1 - ay)
-        + field[y0 + 1, x0] * (1 - ax) * ay
-        + field[y0 + 1, x0 + 1] * ax * ay
+        flat.take(i) * bx * by
+        + flat.take(i + 1) * ax * by
+        + flat.take(i + w) * bx * ay
+        + flat.take(i + w + 1) * ax * ay
     )
     outside = (fx < 0) | (fx > w - 1) | (fy < 0) | (fy > h - 1)
     return np.where(outside, 0.0, v).mean(axis=1)

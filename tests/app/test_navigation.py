@@ -9,7 +9,16 @@ import pytest
 
 from app.modes.base import Cycle
 from app.modes.map_nav import MapMode
-from app.nav.grid import BLOCKED, GridSpec, OccupancyGrid, cost_map, scan_in_world
+from app.nav.grid import (
+    BLOCKED,
+    L_FREE,
+    L_MAX,
+    L_OCC,
+    GridSpec,
+    OccupancyGrid,
+    cost_map,
+    scan_in_world,
+)
 from app.nav.planner import DStarLite, astar
 from app.session.intents import AddWaypoint, MapClick, PaintArea, SetMode
 from app.session.localiser import Localiser, LocaliserParams
@@ -114,6 +123,31 @@ def test_keep_out_is_never_entered_and_risk_is_avoided_when_it_can_be():
     p2 = astar(risky, start, goal)
     assert p2.found and not any(grid.keep_out[c] for c in p2.cells)
     assert p2.cost > plan.cost
+
+
+def test_a_scan_counts_once_per_cell_and_occupied_wins():
+    # 0.1 m cells, beams sampled every 0.05 m: each crossed cell is sampled twice
+    grid = OccupancyGrid(GridSpec((0.0, 0.0), 0.1, (10, 10)))
+    # one beam ends at (0.75, 0.55); the next passes through that cell and leaves the grid;
+    # a third, up column 0 with no return, frees what it crosses and occupies nothing
+    ends = np.array([[0.75, 0.55], [2.05, 0.55], [0.05, 0.88]])
+    scan = scan_in_world(
+        0.05,
+        0.55,
+        0.0,
+        np.arctan2(*(ends - [0.05, 0.55]).T[::-1]),
+        np.hypot(*(ends - [0.05, 0.55]).T),
+        1.5,
+    )
+    scan = replace(scan, hit=np.array([True, True, False]))
+    for k in (1, 2):
+        grid.integrate(scan)
+        row = grid.logodds[5]
+        assert row[7] == pytest.approx(min(k * L_OCC, L_MAX))  # occupied, though crossed
+        assert np.allclose(row[:7], k * L_FREE) and np.allclose(row[8:], k * L_FREE)
+        assert np.allclose(grid.logodds[6:9, 0], k * L_FREE)  # the beam with no return
+        assert grid.logodds[9, 0] == 0.0 and grid.scans == k
+        assert np.count_nonzero(grid.logodds) == 10 + 3  # nothing else touched
 
 
 def test_the_scanner_sees_a_wall_where_it_is():
