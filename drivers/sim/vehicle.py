@@ -25,30 +25,36 @@ class SimCamera(CameraSource):
     """Frames of a Simulation; each read advances the simulated clock one frame.
 
     realtime=True paces reads to the wall clock (the app); False runs flat out (tests).
+    cpu_s counts the CPU time its reads spent simulating and rendering: a real camera's
+    frames cost the host nothing, and a soak tells the console's work from this.
     """
 
     def __init__(self, sim: Simulation, realtime: bool) -> None:
         self.sim = sim
         self.model = sim.scenario.camera
         self.realtime = realtime
+        self.cpu_s = 0.0
         self._t0_wall: float | None = None
         self._first = True
 
     def read(self) -> Frame:
-        if self._first:  # the first frame is the start state, before any motion
+        first = self._first
+        if first:  # the first frame is the start state, before any motion
             self._first = False
             self._t0_wall = time.monotonic()
-        else:
-            if self.realtime:
-                due = self._t0_wall + self.sim.t_s + self.sim.dt_s
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -1.0:  # fell far behind (debugger, load): do not sprint
-                    self._t0_wall -= delay
+        elif self.realtime:
+            due = self._t0_wall + self.sim.t_s + self.sim.dt_s
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -1.0:  # fell far behind (debugger, load): do not sprint
+                self._t0_wall -= delay
+        cpu0 = time.thread_time()
+        if not first:
             self.sim.step()
         frame = Frame(self.sim.render(), self.sim.t_s, self.sim.frame_index)
         self.sim.scan()  # the frame's range sweep, taken with it (telemetry hands it over)
+        self.cpu_s += time.thread_time() - cpu0
         return frame
 
 

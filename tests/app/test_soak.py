@@ -1,6 +1,8 @@
 """Two minutes of the console on the simulator, realtime, with its page server and a
 recorder: no memory growth, no missed cycles (`make soak` runs the hour). The two minutes
-run in a process of their own, beside the tracking tests (tests/soak_run.py)."""
+run in a process of their own, beside the tracking tests, the camera at 10 Hz
+(tests/soak_run.py); a failure's figures say how much CPU the console and the simulator
+took."""
 
 import pytest
 

@@ -3,7 +3,8 @@ realtime, for a long time: the control loop with its page server up and a record
 a target designated again and again, the E-stop pressed and released now and then.
 Prints memory (RSS) and cycle statistics over time; exits 1 if memory grows, cycles are
 missed, records are dropped or the UI errs (tests/app/test_soak.py runs it for two
-minutes)."""
+minutes, its camera at 10 Hz). It also prints the CPU the console took and the CPU the
+simulator took (a figure, no bar)."""
 
 from __future__ import annotations
 
@@ -38,9 +39,15 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
-    """Run the console for `seconds`; returns the figures (and prints a line a minute)."""
-    vehicle = open_vehicle("sim://skid-steer?scenario=street&realtime=1")
+def soak(
+    seconds: float, warmup_s: float = 20.0, report=print, rate_hz: float | None = None
+) -> dict:
+    """Run the console for `seconds`, the camera at `rate_hz` (the scenario's, 15 Hz, by
+    default); returns the figures (and prints a line a minute). The simulator renders on
+    the loop's thread, so its CPU time (camera_cpu) is counted apart from the console's:
+    on a slow host its render alone took 22-68 % of a core at 15 Hz."""
+    rate = "" if rate_hz is None else f"&rate_hz={rate_hz:g}"
+    vehicle = open_vehicle(f"sim://skid-steer?scenario=street&realtime=1{rate}")
     # the soak itself is the operator in control (no page connects): it feeds the
     # deadman once a second, as a page's heartbeat would
     gate = ControlGate(deadman_s=2.0)
@@ -51,7 +58,7 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
     session.recorder = SessionRecorder(Path(tmp.name) / "soak.mcap", ui.panorama, image_rate_hz=2.0)
     stop = threading.Event()
     loop = threading.Thread(target=session.run, args=(stop,), daemon=True)
-    rate = vehicle.sim.scenario.rate_hz
+    rate = vehicle.sim.scenario.rate_hz  # (rate_hz's, when given)
     corners = np.radians([[40, 8], [25, 8], [25, -4], [40, -4]])
     loop.start()
     ui.start()
@@ -75,6 +82,7 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
             elapsed = time.monotonic() - t0
             if base_mem is None and elapsed >= warmup_s:
                 base_mem, base_cycles, base_t = rss_mb(), session.cycles, time.monotonic()
+                base_cpu, base_camera = time.process_time(), vehicle.camera.cpu_s
             snap = session.snapshot
             if snap is not None:
                 samples.append(snap.glass_to_command_s)  # the cycle's work, not its wait
@@ -83,6 +91,7 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
         if session.failure is not None:
             raise RuntimeError(f"the control loop failed: {session.failure!r}")
         end_mem, end_cycles, end_t = rss_mb(), session.cycles, time.monotonic()
+        end_cpu, end_camera = time.process_time(), vehicle.camera.cpu_s
     finally:
         stop.set()
         loop.join(timeout=5)
@@ -90,10 +99,14 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
         session.recorder.close()
         vehicle.close()
         tmp.cleanup()
-    expected = (end_t - base_t) * rate
+    wall = end_t - base_t
+    camera_cpu = end_camera - base_camera
     return {
+        "rate_hz": rate,
         "growth_mb": end_mem - base_mem,
-        "cycle_share": (end_cycles - base_cycles) / expected,
+        "cycle_share": (end_cycles - base_cycles) / (wall * rate),
+        "camera_cpu": camera_cpu / wall,
+        "console_cpu": (end_cpu - base_cpu - camera_cpu) / wall,
         "work_p50_ms": statistics.median(samples) * 1e3,
         "work_max_ms": max(samples) * 1e3,
         "dropped_records": session.recorder.dropped,
@@ -104,18 +117,21 @@ def soak(seconds: float, warmup_s: float = 20.0, report=print) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--rate-hz", type=float, help="the camera's rate (the scenario's: 15 Hz)")
     ap.add_argument("--json", type=Path, help="also write the figures here (for the tests)")
     args = ap.parse_args(argv)
-    r = soak(args.minutes * 60)
+    r = soak(args.minutes * 60, rate_hz=args.rate_hz)
     if args.json is not None:
         args.json.write_text(json.dumps(r))
     print(
         "\n| run | memory growth after warm-up | cycles / camera frames |"
+        " CPU: console, simulator (cores) |"
         " frame-to-command p50 | max (sampled once a second) | records dropped | UI errors |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     print(
-        f"| {args.minutes:g} min | {r['growth_mb']:+.1f} MB | {r['cycle_share']:.3f} |"
+        f"| {args.minutes:g} min, {r['rate_hz']:g} Hz | {r['growth_mb']:+.1f} MB |"
+        f" {r['cycle_share']:.3f} | {r['console_cpu']:.2f}, {r['camera_cpu']:.2f} |"
         f" {r['work_p50_ms']:.1f} ms | {r['work_max_ms']:.1f} ms | {r['dropped_records']} |"
         f" {r['ui_errors']} |"
     )
