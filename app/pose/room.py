@@ -25,7 +25,7 @@ from app.web.page import Page
 from app.workers import join_workers
 from drivers.base import STOP, Telemetry, Vehicle, VelocityCommand
 from drivers.cameras.source import CameraSource
-from drivers.errors import VehicleError
+from drivers.errors import CameraError, VehicleError
 from tracking.cameras import PinholeCamera
 from tracking.errors import ConfigError, CornersNotFound, PoseError
 from tracking.frames import Pose, rot_x
@@ -36,6 +36,7 @@ from tracking.pose.posit import homogeneous
 UNITS_PER_PX = 0.01
 DIORAMA_M = 2.0  # scene units per metre
 NUDGE_S = 1.0  # one nudge: this long at the nudge speed, then a stop
+CAMERA_RETRY_S = 0.5  # after a failed read, before the next
 NUDGE_M_S = 0.3
 NUDGES = {
     "forward": VelocityCommand(forward_m_s=NUDGE_M_S),
@@ -129,7 +130,8 @@ class PoseRoom:
         self._nudge: tuple[VelocityCommand, float] | None = None
         self._stop = threading.Event()
         self.frames_shown = 0
-        self.errors = 0
+        self.errors = 0  # drawing faults
+        self.camera_faults = 0  # reads that failed (said on the page once per outage)
         self.page = Page("pose room", host, port)  # the loopback interface only
         self.server, self.url = self.page.server, self.page.url
         self._build()
@@ -323,9 +325,21 @@ class PoseRoom:
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz
         last_draw = 0.0
+        blind = False  # the camera is failing: said once, not every frame
         try:
             while not self._stop.is_set():
-                frame = self.camera.read()  # paces the loop (a real or realtime camera)
+                try:
+                    frame = self.camera.read()  # paces the loop (a real or realtime camera)
+                except CameraError as exc:
+                    self.camera_faults += 1
+                    if not blind:
+                        self._blind(exc)
+                    blind = True
+                    self._stop.wait(CAMERA_RETRY_S)  # (a live camera may come back)
+                    continue
+                if blind:
+                    self._say("camera: frames again")
+                    blind = False
                 telemetry = self.vehicle.telemetry()
                 truth = telemetry.pose if telemetry is not None else None
                 self.live = Still(frame.image, truth, frame.stamp_s)
@@ -340,6 +354,18 @@ class PoseRoom:
             pass
         finally:
             self.vehicle.stop()
+
+    def _blind(self, exc: CameraError) -> None:
+        """The camera failed: no nudge goes on unseen, and no new still is taken from the
+        last frame (the frozen one, if any, stays, with its stamp)."""
+        self._nudge = None
+        self.live = None
+        try:
+            self.vehicle.stop()
+            tail = "vehicle stopped"
+        except VehicleError as stop_exc:
+            tail = f"and the stop failed: {stop_exc}"
+        self._say(f"camera: {exc} — {tail}")
 
     def _drive(self) -> None:
         nudge = self._nudge

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import can
 import cv2
@@ -29,6 +27,7 @@ from drivers.errors import CameraError
 from drivers.sim.arm import BOARD_INNER, BOARD_ORIGIN_M, BOARD_SQUARE_M, arm_rig, render_arm
 from drivers.sim.can_peers import AgilexBasePeer
 from tests.drivers.helpers import drive_for, wait_for
+from tests.mjpeg_stream import SilentMjpegStream
 from tracking.arm.install import Undistorter, load_installation
 from tracking.arm.model import load_arm_model
 from tracking.errors import ConfigError, InstallationError
@@ -182,70 +181,37 @@ def test_a_recorded_camera_is_calibrated_tracked_and_its_exit_stops_the_vehicle(
         room.stop()
 
 
-class _Stream(BaseHTTPRequestHandler):
-    """Motion-JPEG over HTTP (multipart/x-mixed-replace), as IP cameras serve it."""
-
-    frames: list[bytes] = []
-    cut_after = 0  # frames sent before the link goes silent (it stays open, as a hung one)
-    hang = threading.Event()
-
-    def do_GET(self):  # noqa: N802 - the http.server API
-        self.send_response(200)
-        self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-        self.end_headers()
-        for k, jpg in enumerate(self.frames):
-            if k == self.cut_after:
-                self.hang.wait(30)  # silent, not closed
-                return
-            head = b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
-            try:
-                self.wfile.write(head % len(jpg) + jpg + b"\r\n")
-            except OSError:
-                return
-            time.sleep(1 / FPS)
-
-    def log_message(self, *args):
-        pass
-
-
 def test_a_live_stream_that_goes_silent_stops_the_vehicle(film, recording, agilex):
     _, install_path = recording
     vehicle, peer = agilex
-    _Stream.frames = [cv2.imencode(".jpg", img)[1].tobytes() for img in film.frames()][:40]
-    _Stream.cut_after = 30
-    _Stream.hang.clear()
-    srv = ThreadingHTTPServer(("127.0.0.1", 0), _Stream)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
-    camera = VideoCamera(f"http://127.0.0.1:{srv.server_port}/arm.mjpg", stale_s=0.5)
-    try:
-        assert camera.live
-        room = MonitorRoom(
-            film.model,
-            port=0,
-            stop_vehicle=vehicle,
-            watch=CameraWatch(camera, load_installation(install_path)),
-        )
-        room.start()
+    with SilentMjpegStream(list(film.frames())[:40], cut_after=30, fps_hz=FPS) as stream:
+        camera = VideoCamera(stream.url, stale_s=0.5)
         try:
-            assert wait_for(lambda: room.frames > 10, 20)
-            drive_for(vehicle, VelocityCommand(0.5), 0.6)
-            # the link goes silent at frame 30: within the stale time the room says so and
-            # the stop is on the bus
-            assert wait_for(lambda: any("camera:" in line for line in room.log), 10)
-            assert wait_for(lambda: peer.plant.state.forward_m_s == 0, 1.0)
-            line = next(line for line in room.log if "camera:" in line)
-            assert "FAULT" in line and "machine stopped" in line
-            n = len([line for line in room.log if "camera:" in line])
-            time.sleep(1.0)  # said once per outage, not once per frame
-            assert len([line for line in room.log if "camera:" in line]) == n
-            assert camera.frames_read <= 30
+            assert camera.live
+            room = MonitorRoom(
+                film.model,
+                port=0,
+                stop_vehicle=vehicle,
+                watch=CameraWatch(camera, load_installation(install_path)),
+            )
+            room.start()
+            try:
+                assert wait_for(lambda: room.frames > 10, 20)
+                drive_for(vehicle, VelocityCommand(0.5), 0.6)
+                # the link goes silent at frame 30: within the stale time the room says so
+                # and the stop is on the bus
+                assert wait_for(lambda: any("camera:" in line for line in room.log), 10)
+                assert wait_for(lambda: peer.plant.state.forward_m_s == 0, 1.0)
+                line = next(line for line in room.log if "camera:" in line)
+                assert "FAULT" in line and "machine stopped" in line
+                n = len([line for line in room.log if "camera:" in line])
+                time.sleep(1.0)  # said once per outage, not once per frame
+                assert len([line for line in room.log if "camera:" in line]) == n
+                assert camera.frames_read <= 30
+            finally:
+                room.stop()
         finally:
-            room.stop()
-    finally:
-        _Stream.hang.set()
-        camera.close()
-        srv.shutdown()
-        srv.server_close()
+            camera.close()
 
 
 def test_the_undistortion_puts_the_board_back_on_the_pinhole(film, recording):
