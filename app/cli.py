@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -167,14 +168,16 @@ def run(args: argparse.Namespace) -> int:
         if gate.token is not None:
             needed = "to watch and to take control" if door else "to take control"
             lines.append(f"omniteleop: session token (needed {needed}): {gate.token}")
-        serve_session(session, ui, lines)
-        if session.recorder is not None:
-            session.recorder.close()
-            print(
-                f"omniteleop: recorded {session.recorder.messages} messages to {args.record}"
-                f" ({session.recorder.dropped} dropped)",
-                flush=True,
-            )
+        try:
+            serve_session(session, ui, lines)
+        finally:  # whatever ended the session, the recording gets its footer
+            if session.recorder is not None:
+                session.recorder.close()
+                print(
+                    f"omniteleop: recorded {session.recorder.messages} messages to"
+                    f" {args.record} ({session.recorder.dropped} dropped)",
+                    flush=True,
+                )
     finally:
         vehicle.close()
     if session.failure is not None:
@@ -183,13 +186,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+QUIT_AT_ONCE_PRESSES = 3  # Ctrl-C presses: the first stops, the second is waited out
+
+
 def wait_for_the_end(stop: threading.Event, alive) -> None:
-    """Block until Ctrl-C, SIGTERM or alive() turning false; stop is set on return."""
+    """Block until Ctrl-C, SIGTERM or alive() turning false; stop is set on return.
+
+    Ctrl-C raises nothing: the shutdown after it (the E-stop, the loop's last cycle, the
+    recording's footer, the pages) runs to its end, and a second press in it, which
+    interrupted a write or aborted the process in a C++ thread, is only answered. The
+    third quits at once (exit 130): the vehicle was told to stop, its deadman does the
+    rest."""
+    presses = 0
+
+    def on_ctrl_c(*_) -> None:
+        nonlocal presses
+        presses += 1
+        stop.set()
+        if presses >= QUIT_AT_ONCE_PRESSES:
+            os._exit(130)
+        if presses > 1:
+            print("omniteleop: stopping; Ctrl-C again to quit at once", file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGINT, on_ctrl_c)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        while alive() and not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
+    while alive() and not stop.wait(0.5):
         pass
     stop.set()
 

@@ -110,6 +110,33 @@ def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
     assert killed_at - max(times) / 1e9 < 1.5  # at most about a second (0.5 s flushes) lost
 
 
+def test_a_second_ctrl_c_in_the_shutdown_still_finishes_the_recording(tmp_path):
+    path = tmp_path / "impatient.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "--port", "0", "--record", str(path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 20_000):
+            time.sleep(0.2)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.02)  # the shutdown under way (it takes about 0.1 s): an impatient press
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # 0, or killed by the press once the interpreter's own teardown had begun
+    assert proc.returncode in (0, -signal.SIGINT), err
+    with open(path, "rb") as f:  # a whole file: the summary and footer were written
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 100, err
+
+
 def test_a_replay_re_tracks_the_recorded_decisions(tmp_path):
     from app.recording.replay import retrack
 
