@@ -150,6 +150,15 @@ def test_a_scan_counts_once_per_cell_and_occupied_wins():
         assert np.count_nonzero(grid.logodds) == 10 + 3  # nothing else touched
 
 
+def test_the_map_benchmark_drives_a_world_to_its_figures():
+    # `make map`'s own trial, cut short: it broke unseen once (a parameter that moved)
+    from tests.bench.nav_eval import map_trial
+
+    r = map_trial(0, True, max_s=2.0)
+    assert not r["reached"] and r["collisions"] == 0 and len(r["plan_all"]) >= 1
+    assert math.isfinite(r["drift"]) and math.isfinite(r["map_err"]) and r["map_err"] < 0.5
+
+
 def test_the_scanner_sees_a_wall_where_it_is():
     sc, start, goal = obstacle_world(4)
     v = SimVehicle(sc)

@@ -165,7 +165,8 @@ def known_map_length(sc, spec: GridSpec, start, goal, inflation: Inflation) -> f
     return plan.cost * spec.resolution_m if plan.found else math.nan
 
 
-def map_trial(seed: int, scan_match: bool):
+def map_trial(seed: int, scan_match: bool, max_s: float = 120.0):
+    """One obstacle world driven in map mode for at most max_s (simulated): its figures."""
     sc, start, goal = obstacle_world(seed)
     v = SimVehicle(sc, seed=seed, slip=SLIP)
     sim = v.sim
@@ -180,7 +181,7 @@ def map_trial(seed: int, scan_match: bool):
     driven, prev, status = 0.0, start.copy(), ""
     dstar_s, astar_s = [], []
     reached = False
-    for step in range(int(120 * sc.rate_hz)):
+    for step in range(int(max_s * sc.rate_hz)):
         tel = v.telemetry()
         loc.observe(tel)
         n_before = len(mode.plan_s)
@@ -208,7 +209,7 @@ def map_trial(seed: int, scan_match: bool):
     drift = math.hypot(tel.pose.x_m - end.x_m, tel.pose.y_m - end.y_m)
     mp = loc.map_pose(tel.pose)
     map_err = math.hypot(mp.x_m - end.x_m, mp.y_m - end.y_m)
-    optimal = known_map_length(sc, mode.grid.spec, start, goal, params.inflation)
+    optimal = known_map_length(sc, mode.grid.spec, start, goal, mode.params.inflation)
     goal_err = math.hypot(end.x_m - goal[0], end.y_m - goal[1])
     return {
         "reached": reached and goal_err < 0.3,
