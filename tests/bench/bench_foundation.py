@@ -104,7 +104,7 @@ def main() -> int:
         snap = session.step()
         session.inbox.put(Designate(poster_designation(v.sim, "poster-astronaut")))
         snap = session.step()
-        lut0 = snap.lut
+        lut0 = ViewLUT.build(v.camera.model, snap.view)  # the view the track is in
         first = lut0.render(snap.frame.image)
         x, y = snap.track.corners_view_px.min(axis=0)
         x1, y1 = snap.track.corners_view_px.max(axis=0)
