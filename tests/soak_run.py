@@ -18,7 +18,7 @@ SOAK_MINUTES = 2.0
 # the camera at 10 Hz, not the scenario's 15: the simulator renders on the loop's thread,
 # and on a slow host its render alone took 22-68 % of a core at 15 Hz (by where the
 # vehicle was), so the share of frames cycled measured the host. The console's own CPU
-# has a bar of its own (tests/bench/soak.py); `make soak` runs at 15 Hz
+# is printed apart from the simulator's (tests/bench/soak.py); `make soak` runs at 15 Hz
 SOAK_RATE_HZ = 10.0
 
 
