@@ -126,10 +126,14 @@ def test_a_bad_network_a_partition_and_stale_intents(poster):
             assert snap.speed_limit_m_s != pytest.approx(0.123)
             assert not snap.driving and snap.command.is_zero
             # a partition shorter than the lease keeps the link, and what was posted in
-            # it arrives late: older than its time to live (0.5 s), it is refused
+            # it arrives late: older than its time to live (0.5 s), it is refused. 0.4 s:
+            # the silence the two sides hear is the partition, the keep-alives' period
+            # (0.25 s) and maybe a held retransmission (0.2 s), under the 1 s lease (0.7 s
+            # lost the link now and then); the state seen is 0.2 s older than the cut,
+            # so what is posted in it is at least 0.6 s old when it arrives
             stale_before = near.message()["agent"]["counters"].get("intents_stale", 0)
-            proxy.partition(0.7)
-            time.sleep(0.4)
+            proxy.partition(0.4)
+            time.sleep(0.2)
             far.post(SetSpeedLimit(0.123, operator=op.name))
             far.post(Designate(poster, operator=op.name))
             assert wait_for(
