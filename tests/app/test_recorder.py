@@ -79,19 +79,26 @@ def test_a_session_is_recorded_and_reads_back(tmp_path):
     assert session.recorder.dropped == 0
 
 
-def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
-    path = tmp_path / "crash.mcap"
+def recording_app(path, seconds_s: float) -> subprocess.Popen:
+    """`python -m app --record path` on the simulator, once it has recorded for about
+    seconds_s (after its first 20 kB)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "app", "--port", "0", "--record", str(path)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 20_000):
+        time.sleep(0.2)
+    time.sleep(seconds_s)
+    return proc
+
+
+def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
+    path = tmp_path / "crash.mcap"
+    proc = recording_app(path, 3.0)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 20_000):
-            time.sleep(0.2)
-        time.sleep(3.0)
         killed_at = time.time()
         os.kill(proc.pid, signal.SIGKILL)  # no close, no summary, no footer
     finally:
@@ -112,17 +119,8 @@ def test_a_recording_killed_mid_run_keeps_all_but_its_last_second(tmp_path):
 
 def test_a_second_ctrl_c_in_the_shutdown_still_finishes_the_recording(tmp_path):
     path = tmp_path / "impatient.mcap"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app", "--port", "0", "--record", str(path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = recording_app(path, 2.0)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 20_000):
-            time.sleep(0.2)
-        time.sleep(2.0)
         proc.send_signal(signal.SIGINT)
         time.sleep(0.02)  # the shutdown under way (it takes about 0.1 s): an impatient press
         proc.send_signal(signal.SIGINT)
