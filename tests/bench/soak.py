@@ -46,8 +46,8 @@ def soak(
     default); returns the figures (and prints a line a minute). The simulator renders on
     the loop's thread, so its CPU time (camera_cpu) is counted apart from the console's:
     on a slow host its render alone took 22-68 % of a core at 15 Hz."""
-    rate = "" if rate_hz is None else f"&rate_hz={rate_hz:g}"
-    vehicle = open_vehicle(f"sim://skid-steer?scenario=street&realtime=1{rate}")
+    option = "" if rate_hz is None else f"&rate_hz={rate_hz:g}"
+    vehicle = open_vehicle(f"sim://skid-steer?scenario=street&realtime=1{option}")
     # the soak itself is the operator in control (no page connects): it feeds the
     # deadman once a second, as a page's heartbeat would
     gate = ControlGate(deadman_s=2.0)
