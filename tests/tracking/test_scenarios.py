@@ -10,7 +10,9 @@ from drivers.sim.record import record
 from tracking.evaluate import run_tracker, score_rows
 from tracking.evaluation.sequence import load_sequence
 
-CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lock at most])
+# scenario: (seconds recorded, success at 1.5 deg at least[, false lock at most[, recovery
+# at most, s]])
+CASES = {
     "smooth_approach": (4.0, 0.9),
     "long_approach": (6.0, 0.8),
     "rough_terrain": (8.0, 0.8),
@@ -39,15 +41,20 @@ CASES = {  # scenario: (seconds recorded, success at 1.5 deg at least[, false lo
     # 0.6 s after the centre shows (the whole template's waited for the pillar to clear:
     # 1.13 s; success 0.551)
     "pole_turn_rocket": (6.0, 0.6),
+    # the coffee poster behind a pillar in a turn: hidden, and re-locked, within a frame
+    # of its centre point (the band's margin measured from the point, not from the
+    # nearest sample, which had hidden it 1.5 samples early: 0.20 s to re-lock, 0.902)
+    "pole_turn_coffee": (6.0, 0.95, 0.02, 0.1),
 }
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_scenario_end_to_end(name, tmp_path):
-    seconds, bar, false_lock_bar = (*CASES[name], 0.1)[:3]
+    given = CASES[name]
+    seconds, bar, false_lock_bar, recovery_bar = given + (0.1, 1.0)[len(given) - 2 :]
     seq = load_sequence(record(name, tmp_path / name, duration_s=seconds, progress=False))
     s = score_rows(seq, run_tracker(seq))
     assert s.success_at_1_5 >= bar, (name, s)
     if s.false_lock is not None:
         assert s.false_lock <= false_lock_bar, (name, s.false_lock)
-        assert all(r is not None and r <= 1.0 for r in s.recovery_s), s.recovery_s
+        assert all(r is not None and r <= recovery_bar for r in s.recovery_s), s.recovery_s

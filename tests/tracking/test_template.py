@@ -956,6 +956,30 @@ def test_an_occluders_band_is_found_in_columns_then_in_rows_over_the_seen_sample
     assert share == pytest.approx(8 / 18)
 
 
+def test_an_occluders_band_reaches_a_point_to_the_middle_of_its_edge_samples():
+    """The band's core is columns 10-13 (covering 9.5-13.5 in sample coordinates) and its
+    half-covered edges 9 and 14: a point is behind it up to the middle of an edge sample
+    (where the occluder's edge is expected), not up to the far side of the edge sample
+    (the nearest-sample test's reach: 1.5 samples beyond the core). Rows alike for a
+    lying band."""
+    from tracking.template.occluder import find_occluder
+
+    rng = np.random.default_rng(5)
+    e = rng.normal(0.0, 0.2, (20, 30))
+    upright = e.copy()
+    upright[:, 10:14] = 2.0
+    band = find_occluder(upright)
+    assert band.upright and list(band.core) == [10, 11, 12, 13]
+    assert band.covered[:, 9].all() and band.covered[:, 14].all()
+    for column, behind in ((9.0, True), (8.9, False), (8.6, False), (14.0, True), (14.1, False)):
+        assert band.reaches(column, 3.0) == behind, column
+    lying = e.copy()
+    lying[15:, :] = 2.0
+    band = find_occluder(lying)
+    assert not band.upright and list(band.core) == [15, 16, 17, 18, 19]
+    assert band.reaches(0.0, 14.0) and not band.reaches(29.0, 13.9)
+
+
 def _walker(img, x0, x1):
     """img with a textured walker (gravel, as the scenarios' walkers) over columns x0..x1."""
     gravel = cv2.imread(str(TEXTURE_DIR / "gravel.png"), cv2.IMREAD_GRAYSCALE)

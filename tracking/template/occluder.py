@@ -5,6 +5,8 @@ nears it). Pure functions on error images."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 # columns (rows) whose mean squared error is this many times the median (and at least
@@ -25,12 +27,34 @@ def occluder_band(e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return _band(e, None)
 
 
-def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
-    """(covered, share): the samples (ny, nx bool) an occluder's band covers, with its
-    half-covered edges, and the share of the columns (an upright band) or rows (a lying
-    one) in the view that its core covers; upright bands first, rows only when no column
-    stands out. None when neither does. e: as occluder_band; seen (ny, nx) bool: the
-    samples that count (the others, out of the view, are no evidence), all if None."""
+@dataclass(frozen=True)
+class OccluderBand:
+    """An occluder's band across a template, in template samples."""
+
+    covered: np.ndarray  # (ny, nx) bool: the samples it covers, with its half-covered edges
+    core: np.ndarray  # (k,) int: the columns (upright) or rows (lying) its core covers
+    upright: bool
+    share: float  # of the columns (rows) in the view, the core's
+
+    def reaches(self, column: float, row: float) -> bool:
+        """Whether a point of the template (continuous sample coordinates) is behind the
+        band: within half a sample of its core's extent, which is the middle of a
+        half-covered edge sample, where the occluder's edge is expected. (The sample
+        nearest the point is no such test: a point just inside a core column's
+        neighbour is then hidden from up to 1.5 samples beyond the core.)"""
+        at = column if self.upright else row
+        return bool(np.abs(self.core - at).min() <= 0.5 + EDGE_MARGIN)
+
+
+# of a sample, beyond the core's extent: the middle of its half-covered edge sample
+EDGE_MARGIN = 0.5
+
+
+def find_occluder(e: np.ndarray, seen: np.ndarray | None = None) -> OccluderBand | None:
+    """The band of an occluder across an error image: upright bands first, rows only when
+    no column stands out; None when neither does. e: as occluder_band; seen (ny, nx)
+    bool: the samples that count (the others, out of the view, are no evidence), all if
+    None."""
     ny, nx = e.shape
     seen_t = None if seen is None else seen.T
     for err, valid, upright in ((e, seen, True), (e.T, seen_t, False)):
@@ -39,8 +63,19 @@ def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.nda
             core, band = found
             lines = len(core) if valid is None else int(valid.any(axis=0).sum())
             covered = band[None, :] if upright else band[:, None]
-            return np.broadcast_to(covered, (ny, nx)), float(core.sum()) / max(lines, 1)
+            return OccluderBand(
+                np.broadcast_to(covered, (ny, nx)),
+                np.flatnonzero(core),
+                upright,
+                float(core.sum()) / max(lines, 1),
+            )
     return None
+
+
+def occluder_mask(e: np.ndarray, seen: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+    """(covered, share) of find_occluder's band, or None."""
+    found = find_occluder(e, seen)
+    return None if found is None else (found.covered, found.share)
 
 
 def _band(e: np.ndarray, seen: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:

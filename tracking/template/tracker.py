@@ -65,7 +65,7 @@ from tracking.template.blooming import (
 )
 from tracking.template.drift import FirstTemplate, modest
 from tracking.template.noise import noise_share
-from tracking.template.occluder import MAX_OCCLUDED, occluder_mask
+from tracking.template.occluder import MAX_OCCLUDED, find_occluder, occluder_mask
 from tracking.template.warp import (
     affine_shape,
     box_size,
@@ -546,20 +546,25 @@ class TemplateTracker:
             band_now = self._occluder(roi, origin)
             bad, hidden_centre, share = band_now
             ok = not hidden_centre
-            if ok and bad is not None and share <= MAX_OCCLUDED and p.aligner == "ic":
+            if bad is not None and share <= MAX_OCCLUDED and p.aligner == "ic":
                 A_plain, b_plain = self.A, self.b
                 rise_residual = residual  # the next frame's whole-template fit rises from this
                 seen = self._around_occluder(roi, origin, trust, band_now)
-                if (
+                fits = (
                     seen is not None
                     and seen[1] >= OCCLUDED_MIN_CORRELATION
-                    and seen[0] <= BAND_MAX_LEFT * residual
                     and self._sane(seen[0], A_searched, A_pre)
-                ):
+                )
+                if fits and seen[0] <= BAND_MAX_LEFT * residual:
                     residual, rho, hidden_centre = seen
                     occluded = not hidden_centre
                     ok = occluded
                 else:
+                    if fits and hidden_centre and not seen[2]:
+                        # a band over the centre at the plain fit only, which it did not
+                        # carry (the target's own detail misaligned as the fit lags, a
+                        # pole at its edge pulling it): no occluder at the centre
+                        hidden_centre, ok = False, True
                     self.A, self.b = A_plain, b_plain
         elif not ok and rho_search >= OCCLUDER_MIN_CORRELATION and p.aligner == "ic":
             # from the search's peak, from each half's (an occluder over one half pulls
@@ -1193,15 +1198,17 @@ class TemplateTracker:
         e = self._error(roi, origin, nx, ny)
         return residual, rho, math.inf if e is None else mean_square(e)
 
-    def _centre_sample(self) -> tuple[int, int]:
-        """(row, column) of the template sample nearest the designated centre (the box in
-        template samples is D @ box_first); it may lie outside the template's grid."""
+    def _centre_point(self) -> tuple[float, float]:
+        """(column, row) of the designated centre in template samples, continuous (the box
+        in template samples is D @ box_first); it may lie outside the template's grid."""
         nx, ny = self.n
         centre = self.D @ self._box_first.mean(axis=0)
-        return (
-            int(round(float(centre[1]) + (ny - 1) / 2)),
-            int(round(float(centre[0]) + (nx - 1) / 2)),
-        )
+        return float(centre[0]) + (nx - 1) / 2, float(centre[1]) + (ny - 1) / 2
+
+    def _centre_sample(self) -> tuple[int, int]:
+        """(row, column) of the template sample nearest the designated centre."""
+        x, y = self._centre_point()
+        return int(round(y)), int(round(x))
 
     def _occluder(self, roi, origin) -> tuple[np.ndarray | None, bool, float]:
         """(nx * ny,) bool, row-major: the template samples an occluder's band covers at
@@ -1210,15 +1217,15 @@ class TemplateTracker:
         centre; the share of the columns (rows) the band itself covers."""
         nx, ny = self.n
         e = self._error(roi, origin, nx, ny)
-        found = None if e is None else occluder_mask(e)
+        found = None if e is None else find_occluder(e)
         if found is None:
             return None, False, 0.0
-        covered, share = found  # the band with its half-covered edges
-        i, j = self._centre_sample()
-        # hidden when the band or its edges reach the centre: a sample's margin, since
-        # the centre point goes behind the occluder before the band's core reaches it
-        hidden = not (0 <= j < nx and 0 <= i < ny) or bool(covered[i, j])
-        return covered.reshape(-1), hidden, share
+        x, y = self._centre_point()
+        # hidden when the band reaches the centre point: the centre goes behind the
+        # occluder before the band's core reaches it, hence the margin (OccluderBand)
+        inside = -0.5 <= x < nx - 0.5 and -0.5 <= y < ny - 0.5
+        hidden = not inside or found.reaches(x, y)
+        return found.covered.reshape(-1), hidden, found.share
 
     def _weights(
         self, trust_roi: np.ndarray | None, origin: np.ndarray, keep: np.ndarray | None = None
