@@ -1048,10 +1048,10 @@ class TemplateTracker:
             # the weights (and the Hessian) again once the warp has moved, where they
             # depend on it (bloom's invented pixels are where they are in the view)
             if moved > 0.5 and (trust_roi is not None or math.isinf(moved)):
-                wt = self._weights(trust_roi, origin, keep).astype(np.float64)
-                n = wt.sum()
-                if n < MIN_TRUSTED * wt.size:
+                wt = self._weights(trust_roi, origin, keep)  # (0 or 1: a mask)
+                if wt.sum() < MIN_TRUSTED * wt.size:
                     return math.inf, 0.0
+                mask = wt.reshape(ny, nx).view(np.uint8)
                 sd_wt = sd * wt[:, None]
                 try:  # a narrow trusted strip may not constrain every parameter
                     H_inv = np.linalg.inv(sd.T @ sd_wt)
@@ -1061,17 +1061,21 @@ class TemplateTracker:
                 if own_level:
                     # its gradients are the whole template's over its spread there,
                     # which scales the step by it
-                    level = float((T * wt).sum() / n)
-                    spread = max(math.sqrt(float((((T - level) ** 2) * wt).sum() / n)), 1e-6)
-                    T_wt = (T - level) / spread
+                    level, dev = cv2.meanStdDev(self.T, mask=mask)
+                    spread = max(float(dev[0, 0]), 1e-6)
+                    T_wt = (T - float(level[0, 0])) / spread
+                # H^-1 SD^T e for the normalised error e = (w - mean) / std - T, as in
+                # _refine: (step @ w - mean * step_sum) / std - step_T, no error image
+                step = H_inv @ sd_wt.T
+                step_sum, step_T = step.sum(axis=1), step @ T_wt
                 moved = 0.0
-            w = self._sample(roi, origin, nx, ny).reshape(-1).astype(np.float64)
-            mean = float((w * wt).sum() / n)
-            std = math.sqrt(float((((w - mean) ** 2) * wt).sum() / n))
-            if std < 1e-6:
+            w = self._sample(roi, origin, nx, ny)
+            mean, std = cv2.meanStdDev(w, mask=mask)
+            sd_w = float(std[0, 0])
+            if sd_w < 1e-6:
                 return math.inf, 0.0
-            e = (w - mean) / std - T_wt
-            dp = spread * (H_inv @ (sd_wt.T @ e))  # as the unweighted step: H^-1 SD^T e
+            dp = (step @ w.reshape(-1) - float(mean[0, 0]) * step_sum) / sd_w - step_T
+            dp *= spread
             self.A, self.b = compose_inverse(self.A, self.b, dp)
             moved += math.hypot(dp[4], dp[5])
             if abs(dp[4]) < 1e-3 and abs(dp[5]) < 1e-3:
