@@ -7,6 +7,7 @@ One core: OpenCV is pinned to one thread. Peers are measured in the same run:
 
 from __future__ import annotations
 
+import argparse
 import math
 import statistics
 import sys
@@ -36,7 +37,19 @@ def timed(fn, n):
     return statistics.median(ts) * 1000, float(np.percentile(ts, 95)) * 1000
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a few samples of each and 3 s of the approach (a smoke test)",
+    )
+    quick = ap.parse_args(argv).quick
+    reps = 0.05 if quick else 1.0  # of each measurement's samples
+
+    def n(k: int) -> int:
+        return max(3, int(k * reps))
+
     cv2.setNumThreads(1)
     rows = []
     world = load_world("street.json")
@@ -47,7 +60,7 @@ def main() -> int:
         for i in range(60)
     ]
     k = iter(range(10**6))
-    med, p95 = timed(lambda: rc.render(poses[next(k) % 60], 0.0, ImagingEffects()), 60)
+    med, p95 = timed(lambda: rc.render(poses[next(k) % 60], 0.0, ImagingEffects()), n(60))
     rows.append(
         (
             "simulator render 640x640, 1 core (noise on)",
@@ -60,15 +73,15 @@ def main() -> int:
     disc = rc.render(Pose(0, 0, 0.6))
     view = VirtualView(0.1, 0.05)
     lut = ViewLUT.build(cam, view)
-    med_full, _ = timed(lambda: lut.render(disc), 300)
-    med_roi, _ = timed(lambda: lut.render_roi(disc, 100, 50, 100, 100), 1000)
+    med_full, _ = timed(lambda: lut.render(disc), n(300))
+    med_roi, _ = timed(lambda: lut.render_roi(disc, 100, 50, 100, 100), n(1000))
 
     def no_table():
         v, u = np.mgrid[0:200, 0:300].astype(np.float64)
         uv = cam.project(view.pixel_to_ray(np.stack([u, v], axis=-1))).astype(np.float32)
         cv2.remap(disc, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR)
 
-    med_naive, _ = timed(no_table, 30)
+    med_naive, _ = timed(no_table, n(30))
     rows.append(
         (
             "virtual view 300x200 (lookup table)",
@@ -82,7 +95,7 @@ def main() -> int:
     t0 = time.perf_counter()
     pano = Panorama(cam, 1024)
     build = (time.perf_counter() - t0) * 1000
-    med_p, _ = timed(lambda: pano.render(disc), 200)
+    med_p, _ = timed(lambda: pano.render(disc), n(200))
     rows.append(
         (
             "panorama 1024x256: build / per frame",
@@ -114,7 +127,7 @@ def main() -> int:
         )
         ours, theirs = [], []
         t_start = v.sim.t_s
-        while session.driving and v.sim.t_s - t_start < 60:
+        while session.driving and v.sim.t_s - t_start < (3 if quick else 60):
             snap = session.step()
             ours.append(snap.track.time_s * 1000)
             if len(theirs) < 60:

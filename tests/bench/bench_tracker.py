@@ -7,6 +7,7 @@ OpenCV is pinned to one thread; frames come from a recorded approach.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import statistics
@@ -26,6 +27,8 @@ from tracking.template.wide_search import SWEEP_FRAMES
 from tracking.views import ViewBank, ViewLUT
 
 REPEATS = 5
+SIZES = (20, 40, 60, 80, 100)  # boxes, px (each at 40 x 40 samples and at its own size)
+GROUPS = (1, 4, 8)  # templates on the same frames
 ROOT = Path(__file__).resolve().parents[2]
 PEER_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
 
@@ -62,28 +65,36 @@ def peer_line(seq_dir: Path, ours_ms: float) -> None:
     )
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--quick", action="store_true", help="a few frames of each, no peers (a smoke test)"
+    )
+    quick = ap.parse_args(argv).quick
+    repeats, sizes, groups = (1, (20, 40), (1, 4)) if quick else (REPEATS, SIZES, GROUPS)
     cv2.setNumThreads(1)
     tmp = Path(tempfile.mkdtemp())
-    seq_dir = record("smooth_approach", tmp / "sa", duration_s=6.0, progress=False)
+    seq_dir = record(
+        "smooth_approach", tmp / "sa", duration_s=2.0 if quick else 6.0, progress=False
+    )
     seq = load_sequence(seq_dir)
-    imgs = frames(seq)
+    imgs = frames(seq, 20 if quick else 90)
     bank = ViewBank(seq.camera)
     lut = ViewLUT.build(seq.camera, seq.init.view)
     x, y, w, h = seq.init.box
     cx, cy = x + w / 2, y + h / 2
     print(
-        f"Cycle time against template size (ms, median over {REPEATS} passes of 90 frames;"
-        " one core)\n"
+        f"Cycle time against template size (ms, median over {repeats} passes of"
+        f" {len(imgs)} frames; one core)\n"
     )
     print("| box (px) | samples | view | search | affine | total |")
     print("|---|---|---|---|---|---|")
-    for size in (20, 40, 60, 80, 100):
+    for size in sizes:
         for cap in sorted({40, size}):
             if cap > size:
                 continue
             ph, tot = [], []
-            for _ in range(REPEATS):  # the same frames again: the VM's drift averages out
+            for _ in range(repeats):  # the same frames again: the VM's drift averages out
                 t = TemplateTracker(seq.camera, TrackerParams(template_px=cap), bank)
                 t.start(imgs[0][0], lut, (cx - size / 2, cy - size / 2, size, size), imgs[0][1])
                 for img, ts in imgs[1:]:
@@ -97,13 +108,14 @@ def main() -> int:
                 f"| {size} | {t.n[0]}x{t.n[1]} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} |"
                 f" {statistics.median(tot) * 1000:.3f} |"
             )
-    peer_line(seq_dir, cycle_40)
+    if not quick:
+        peer_line(seq_dir, cycle_40)
     print("\nSeveral templates on the same frames (TrackerGroup)\n")
     print("| templates | ms per frame (median) | tracks per second | share tracking |")
     print("|---|---|---|---|")
     # the poster and patches of the brick facade around it
     offsets = [(0, 0), (-45, 0), (45, 0), (-45, -25), (45, -25), (0, -30), (-90, -10), (90, -10)]
-    for n in (1, 4, 8):
+    for n in groups:
         trackers = []
         for dx, dy in offsets[:n]:
             t = TemplateTracker(seq.camera, TrackerParams(), bank)
@@ -133,7 +145,7 @@ def main() -> int:
     # later sweeps, on the tables made: a sweep that finds the target drops them, so
     # they are put back each frame
     sweeps = []
-    for img, ts in imgs[1 + SWEEP_FRAMES : 11 + SWEEP_FRAMES]:
+    for img, ts in imgs[1 + SWEEP_FRAMES : (5 if quick else 11) + SWEEP_FRAMES]:
         t.status, t._wide = WIDE_SEARCH, tables
         t0 = time.perf_counter()
         t._wide_search(img, ts, None, t0)

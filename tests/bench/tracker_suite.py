@@ -1,7 +1,7 @@
 """The tracker evaluation over the scenario suite, with OpenCV's trackers side by side.
 
     python -m tests.bench.tracker_suite [--split tune|held_out|both] [--out out/suite]
-                                        [--fresh] [--no-peers]
+                                        [--fresh] [--no-peers] [--scenarios NAME ...]
 
 Records each scenario (once; --fresh to redo) into the shared sequence format, runs our
 tracker with the app's defaults (and again without its drift correction), the same
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -97,10 +98,21 @@ def main(argv: list[str] | None = None) -> int:
         help="take the peers' tracks from an earlier run where they are newer than the "
         "sequence (their times are then that run's)",
     )
+    ap.add_argument(
+        "--scenarios", nargs="+", metavar="NAME", help="only these scenarios (of the split)"
+    )
     a = ap.parse_args(argv)
     splits = {"tune": [("TUNE", TUNE, None)], "held_out": [("HELD_OUT", HELD_OUT, HELD_OUT_DIR)]}
     splits["both"] = splits["tune"] + splits["held_out"]
+    if a.scenarios:
+        unknown = sorted(set(a.scenarios) - {n for _, names, _ in splits[a.split] for n in names})
+        if unknown:
+            ap.error(f"not scenarios of the split {a.split}: {', '.join(unknown)}")
     for title, names, folder in splits[a.split]:
+        if a.scenarios:
+            names = [n for n in names if n in a.scenarios]
+            if not names:
+                continue
         results = evaluate_split(names, folder, Path(a.out), a.fresh, a.no_peers, a.reuse_peers)
         print(f"\n### {title}\n")
         report(results)
@@ -167,17 +179,51 @@ def report(results: dict) -> None:
         + " | ".join(f3(sums[c] / n) for c in cols)
         + f" | **{f3(sums['ours'] / n / best) if peer_means else 'n/a'}** |"
     )
-    print("\nLoss handling and time (ours; time per frame for every tracker, ms median)\n")
-    print("| scenario | false lock | recovery (s) | " + " | ".join(f"{c} ms" for c in cols) + " |")
-    print("|---" * (len(cols) + 3) + "|")
+    print(
+        "\nLoss handling and time (ours; time per frame for every tracker, ms median; ours'"
+        " 95th percentile too)\n"
+    )
+    print(
+        "| scenario | false lock | recovery (s) | ours ms | ours p95 ms | "
+        + " | ".join(f"{c} ms" for c in cols[1:])
+        + " |"
+    )
+    print("|---" * (len(cols) + 4) + "|")
     for name, r in results.items():
         o = r["ours"]
         rec = ", ".join("never" if x is None else f"{x:.2f}" for x in o.recovery_s) or "—"
         print(
-            f"| {name} | {f3(o.false_lock)} | {rec} | "
-            + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols)
+            f"| {name} | {f3(o.false_lock)} | {rec} | {o.time_ms_median:.2f} | "
+            f"{o.time_ms_p95:.2f} | "
+            + " | ".join(f"{r[c].time_ms_median:.2f}" for c in cols[1:])
             + " |"
         )
+    print("\n" + time_summary(results))
+
+
+def time_summary(results: dict) -> str:
+    """Ours against the time goals (median <= 1 ms, p95 <= 5 ms a frame, scenario by
+    scenario) and against the peers timed on the same frames: the median over scenarios
+    of ours' time over the peer's."""
+    ours = [r["ours"] for r in results.values()]
+    n = len(ours)
+    line = (
+        f"Time, ours: median <= 1 ms on {sum(o.time_ms_median <= 1.0 for o in ours)} of {n}"
+        f" scenarios, p95 <= 5 ms on {sum(o.time_ms_p95 <= 5.0 for o in ours)} of {n}"
+    )
+    for p in ("CSRT", "KCF"):
+        ratios = [
+            r["ours"].time_ms_median / r[p].time_ms_median
+            for r in results.values()
+            if p in r and r[p].time_ms_median > 0
+        ]
+        if ratios:
+            faster = sum(x < 1.0 for x in ratios)
+            line += (
+                f"; ours / {p} at the median scenario {statistics.median(ratios):.3f}"
+                f" (faster on {faster} of {len(ratios)})"
+            )
+    return line
 
 
 if __name__ == "__main__":
