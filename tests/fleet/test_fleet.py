@@ -65,8 +65,9 @@ def test_one_console_drives_a_second_watches_then_takes_control(poster):
             assert wait_for(lambda: a.snapshot().control.owner == op_b.name, 5)
             assert wait_for(lambda: stopped(a) and not a.snapshot().driving, 5)
             assert any("another page took control" in n.lower() for n in op_a.notices())
-            msg = b.message()
-            assert msg["estop_latched"] is False and msg["owner"] == op_b.name
+            # (each link has its own telemetry: beta's newest may be a cycle behind alpha's)
+            assert wait_for(lambda: b.message()["owner"] == op_b.name, 5), b.message()
+            assert b.message()["estop_latched"] is False
             for op in (op_a, op_b):
                 op.stop()
     finally:
