@@ -1,7 +1,8 @@
-"""The benchmark commands behind the README's tracker tables, run small: each must run to
-its end and print its tables (two of them had crashed unnoticed after the architecture
-step, since nothing ran them). Their figures are not judged here: a timing bar in a test
-would measure the machine. `make map`'s trial is run by tests/app/test_navigation.py.
+"""The benchmark commands behind the README's tables, run small: each must run to its end
+and print its tables (two of them had crashed unnoticed after the architecture step,
+since nothing ran them). Their figures are not judged here: a timing bar in a test would
+measure the machine. `make map`'s trial is run by tests/app/test_navigation.py; the
+console's, fleet's, arm's and calibration's benchmarks are not run by the tests.
 """
 
 from __future__ import annotations
@@ -92,3 +93,25 @@ def test_the_foundation_bench_quick():
         assert _number(_cells(out, first)[1]) > 0, first
     approach = _cells(out, "loopback approach from 15 m")
     assert approach[1].startswith("stopped at") and approach[4].endswith("s simulated")
+
+
+def test_the_drivers_bench_quick():
+    """`make bench-drivers`: real CAN frames on python-can's virtual bus and real MAVLink
+    over UDP, against the bare libraries; the deadman's stop and the setpoint streams."""
+    out = _run("tests.bench.bench_drivers", "--quick")
+    for first in (
+        "CAN, python-can virtual bus (AgileX 0x111)",
+        "MAVLink 2, UDP 127.0.0.1 (SET_POSITION_TARGET_LOCAL_NED)",
+    ):
+        row = _cells(out, first)
+        assert all(_number(c) > 0 for c in row[1:6]), row
+    for first in ("CAN AgileX", "MAVLink ArduPilot"):
+        assert _number(_cells(out, first)[1]) > 0, first
+
+
+def test_the_pose_experiment_small():
+    """`make pose`: the simulated flight's table, the noise sweep and the solve times."""
+    out = _run("tests.bench.pose_experiment", "--trials", "10")
+    assert _number(_cells(out, "POSIT (the seed): mean")[1]) >= 0
+    assert "Noise sweep, 10 random views per sigma" in out
+    assert "Time per solve (one core)" in out

@@ -10,6 +10,7 @@ Peers measured in the same run, on the same transport:
 
 from __future__ import annotations
 
+import argparse
 import socket
 import statistics
 import struct
@@ -25,7 +26,9 @@ from drivers.sim.can_peers import AgilexBasePeer
 from drivers.sim.mavlink_peer import MavlinkQuadrotorPeer
 from tests.drivers.helpers import free_port
 
-N = 200
+N = 200  # latency samples per transport and path
+STOPS = (10, 5)  # deadman stops timed: CAN, MAVLink
+HOLD_S = 2.0  # a held command's stream, timed for its rate
 
 
 def pct(xs, q):
@@ -63,7 +66,7 @@ class CanSniffer:
         self.bus.shutdown()
 
 
-def can_latency() -> tuple[list[float], list[float], list[float], float]:
+def can_latency(n: int = N, stops_n: int = STOPS[0], hold_s: float = HOLD_S):
     ch = "bench-can"
     pbus = can.Bus(interface="virtual", channel=ch)
     peer = AgilexBasePeer(pbus).start()
@@ -71,7 +74,7 @@ def can_latency() -> tuple[list[float], list[float], list[float], float]:
     raw = can.Bus(interface="virtual", channel=ch)
     ours, bare = [], []
     with open_vehicle(f"can://virtual/{ch}?profile=agilex") as v:
-        for i in range(N):
+        for i in range(n):
             mm = 100 + (i % 50) * 10 + 1
             k = len(sniff.seen)
             t0 = time.perf_counter()
@@ -84,14 +87,14 @@ def can_latency() -> tuple[list[float], list[float], list[float], float]:
         # the stream's rate while the command is held
         time.sleep(0.3)
         k = len(sniff.seen)
-        end = time.perf_counter() + 2.0
+        end = time.perf_counter() + hold_s
         while time.perf_counter() < end:
             v.send(VelocityCommand(0.333))
             time.sleep(0.05)
         stamps = [t for t, _ in sniff.seen[k:]]
         # the deadman: last send -> the zero frame on the bus
         stops = []
-        for _ in range(10):
+        for _ in range(stops_n):
             v.send(VelocityCommand(0.2))
             time.sleep(0.05)
             v.send(VelocityCommand(0.4))
@@ -99,7 +102,7 @@ def can_latency() -> tuple[list[float], list[float], list[float], float]:
             t0 = time.perf_counter()
             t1 = sniff.wait_value(0, k, 2.0)
             stops.append(t1 - t0)
-    for i in range(N):  # the bare library: one frame, no driver
+    for i in range(n):  # the bare library: one frame, no driver
         mm = -(100 + (i % 50) * 10 + 1)
         k = len(sniff.seen)
         data = struct.pack(">hhhh", mm, 0, 0, 0)
@@ -118,7 +121,7 @@ def can_latency() -> tuple[list[float], list[float], list[float], float]:
     return ours, bare, stops, rate, float(np.std(gaps) * 1000)
 
 
-def mavlink_latency():
+def mavlink_latency(n: int = N, stops_n: int = STOPS[1], hold_s: float = HOLD_S):
     port = free_port(socket.SOCK_DGRAM)
     peer = MavlinkQuadrotorPeer(f"udpout:127.0.0.1:{port}", "ardupilot").start()
     arrivals: list[tuple[float, float]] = []
@@ -143,7 +146,7 @@ def mavlink_latency():
     with open_vehicle(f"mavlink://udpin:127.0.0.1:{port}") as v:
         v.takeoff(1.0)
         time.sleep(2.5)
-        for i in range(N):
+        for i in range(n):
             vx = 0.1 + (i % 50) * 0.01 + 0.001
             k = len(arrivals)
             t0 = time.perf_counter()
@@ -152,7 +155,7 @@ def mavlink_latency():
             if t1 is not None:
                 ours.append(t1 - t0)
             time.sleep(0.005)
-        for i in range(N):  # pymavlink bare, on the same socket
+        for i in range(n):  # pymavlink bare, on the same socket
             vx = -(0.1 + (i % 50) * 0.01 + 0.001)
             k = len(arrivals)
             t0 = time.perf_counter()
@@ -165,12 +168,12 @@ def mavlink_latency():
                 bare.append(t1 - t0)
             time.sleep(0.005)
         k = len(arrivals)
-        end = time.perf_counter() + 2.0
+        end = time.perf_counter() + hold_s
         while time.perf_counter() < end:
             v.send(VelocityCommand(0.777))
             time.sleep(0.05)
         stamps = [t for t, _ in arrivals[k:]]
-        for _ in range(5):
+        for _ in range(stops_n):
             v.send(VelocityCommand(0.3))
             k = len(arrivals)
             t0 = time.perf_counter()
@@ -181,10 +184,16 @@ def mavlink_latency():
     return ours, bare, stops, 1.0 / float(np.median(gaps)), float(np.std(gaps) * 1000)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--quick", action="store_true", help="20 samples and 2 stops each (a smoke test)"
+    )
+    quick = ap.parse_args(argv).quick
+    small = {"n": 20, "stops_n": 2, "hold_s": 0.5} if quick else {}
     rows = []
-    c_ours, c_bare, c_stops, c_rate, c_jit = can_latency()
-    m_ours, m_bare, m_stops, m_rate, m_jit = mavlink_latency()
+    c_ours, c_bare, c_stops, c_rate, c_jit = can_latency(**small)
+    m_ours, m_bare, m_stops, m_rate, m_jit = mavlink_latency(**small)
     print("\n### Command latency: send() to arrival at the simulated vehicle (ms)\n")
     print("| transport | ours median | ours p99 | bare median | bare p99 | ratio (median) |")
     print("|---|---|---|---|---|---|")
