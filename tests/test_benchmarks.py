@@ -16,14 +16,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(*args: str) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=240,
+def _module(*args: str) -> subprocess.CompletedProcess:
+    """python -m args, in the project, its output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=240
     )
+
+
+def _run(*args: str) -> str:
+    done = _module(*args)
     assert done.returncode == 0, done.stderr[-3000:]
     return done.stdout
 
@@ -62,13 +63,7 @@ def test_the_tracker_suite_on_one_scenario(tmp_path):
     median_ms, p95_ms = float(time_row[3]), float(time_row[4])
     assert 0.0 < median_ms <= p95_ms and math.isfinite(p95_ms)
     assert "Time, ours: median <= 1 ms on" in out and "of 1 scenarios" in out
-    refused = subprocess.run(
-        [sys.executable, "-m", "tests.bench.tracker_suite", "--scenarios", "no_such"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    refused = _module("tests.bench.tracker_suite", "--scenarios", "no_such")
     assert refused.returncode == 2 and "no_such" in refused.stderr
 
 
